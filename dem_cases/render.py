@@ -1,0 +1,197 @@
+"""Render a case into a run directory: the LIGGGHTS deck, its STL meshes and case.json.
+
+    python -m dem_cases.render dem_cases/cases/demo.toml runs/demo
+
+Meshes (ASCII STL, metres):
+- ``wall.stl``: the wall that carries the orifice (side: the plane X = 0 with a gap for
+  0 <= Z <= b; bottom: the floor Z = 0 with a gap for |X| <= b/2, plus the side wall
+  X = +L) and, for the side orifice, the floor.
+- ``gate.stl``: the rectangle that closes the orifice while the silo fills.
+- ``meter.stl``: the metering plane just outside the orifice (the harness's "scale").
+- ``catch.stl``: a second metering plane that catches grains dropping along the outer
+  face of the orifice wall, so that every grain leaving through the orifice is counted.
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import string
+import sys
+from pathlib import Path
+
+from .case import Case, load_case
+
+TEMPLATE = Path(__file__).with_name("template") / "in.silo.tmpl"
+
+
+class _AtTemplate(string.Template):
+    delimiter = "@"  # LIGGGHTS itself uses ${...}
+
+
+def next_prime(n: int) -> int:
+    """Smallest prime >= n: LIGGGHTS refuses random seeds that are not primes > 10000."""
+    n = max(n, 10007)
+    while any(n % k == 0 for k in range(2, int(n ** 0.5) + 1)):
+        n += 1
+    return n
+
+
+def _rect(p0, p1, p2, p3):
+    """Two triangles of the quadrilateral p0-p1-p2-p3 (counter-clockwise)."""
+    return [(p0, p1, p2), (p0, p2, p3)]
+
+
+def stl_text(name: str, triangles) -> str:
+    lines = [f"solid {name}"]
+    for a, b, c in triangles:
+        u = [b[i] - a[i] for i in range(3)]
+        v = [c[i] - a[i] for i in range(3)]
+        n = [u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2], u[0] * v[1] - u[1] * v[0]]
+        norm = math.sqrt(sum(x * x for x in n)) or 1.0
+        lines.append("  facet normal {:.6e} {:.6e} {:.6e}".format(*(x / norm for x in n)))
+        lines.append("    outer loop")
+        for p in (a, b, c):
+            lines.append("      vertex {:.9e} {:.9e} {:.9e}".format(*p))
+        lines.append("    endloop")
+        lines.append("  endfacet")
+    lines.append(f"endsolid {name}")
+    return "\n".join(lines) + "\n"
+
+
+def geometry(case: Case) -> dict:
+    """Box, walls, insertion region and meshes of a case (all in metres)."""
+    p, d = case.params, case.derived
+    g = p["geometry"]
+    D = p["grains"]["diameter"]
+    L, B, b = g["width"], g["gap"], g["orifice_opening"]
+    side = g["orifice"] == "side"
+    zf = -g["orifice_height"]
+    top = g["height"]
+    dmax = max(c["diameter"] for c in d["size_classes"])
+    out_len = 3 * D  # the box reaches this far past the orifice wall (side)
+    if side:
+        xmin, xmax = -L, 0.0
+        # centred on the silo's width: equal halves of the grains on 2 ranks
+        box_x = (-L - out_len, out_len)
+        box_z = (zf - 6 * D, None)
+        meter_x = 1.5 * D
+        wall = (_rect((0, 0, b), (0, B, b), (0, B, top), (0, 0, top))
+                + _rect((-L, 0, zf), (0, 0, zf), (0, B, zf), (-L, B, zf)))
+        if zf < 0:  # wall strip between the floor and the orifice's lower edge
+            wall += _rect((0, 0, zf), (0, B, zf), (0, B, 0), (0, 0, 0))
+        gate = _rect((0, 0, 0), (0, B, 0), (0, B, b), (0, 0, b))
+        meter = _rect((meter_x, 0, zf - 5 * D), (meter_x, B, zf - 5 * D),
+                      (meter_x, B, b + 3 * D), (meter_x, 0, b + 3 * D))
+        catch = _rect((0, 0, zf - 5 * D), (meter_x, 0, zf - 5 * D),
+                      (meter_x, B, zf - 5 * D), (0, B, zf - 5 * D))
+        meter_side, catch_side = "1.0 0.0 0.0", "0.0 0.0 -1.0"
+    else:
+        xmin, xmax = -L, L
+        box_x = (-L - D, L + D)
+        box_z = (-8 * D, None)
+        h = b / 2
+        wall = (_rect((-L, 0, 0), (-h, 0, 0), (-h, B, 0), (-L, B, 0))
+                + _rect((h, 0, 0), (L, 0, 0), (L, B, 0), (h, B, 0))
+                + _rect((L, 0, 0), (L, B, 0), (L, B, top), (L, 0, top)))
+        gate = _rect((-h, 0, 0), (h, 0, 0), (h, B, 0), (-h, B, 0))
+        meter = _rect((-L, 0, -3 * D), (L, 0, -3 * D), (L, B, -3 * D), (-L, B, -3 * D))
+        # a second plane below the first, never reached in practice: keeps one deck for both
+        catch = _rect((-L, 0, -6 * D), (L, 0, -6 * D), (L, B, -6 * D), (-L, B, -6 * D))
+        meter_side, catch_side = "0.0 0.0 -1.0", "0.0 0.0 -1.0"
+    # random sequential insertion reaches a volume fraction of ~0.25 in a narrow gap: size the region for 0.22
+    n = d["grain_count_estimate"]
+    span = xmax - xmin
+    ins_h = n * d["grain_volume_mean"] / (0.22 * (span - 1.2 * dmax) * (B - 1.1 * dmax))
+    ins_zlo = zf + dmax
+    ins_zhi = ins_zlo + ins_h
+    box_zhi = max(top, ins_zhi) + 2 * D
+    return {
+        "xmin": xmin, "xmax": xmax, "zfloor": zf, "height": top,
+        "box_xlo": box_x[0], "box_xhi": box_x[1], "box_ylo": -0.1 * D, "box_yhi": B + 0.1 * D,
+        "box_zlo": box_z[0], "box_zhi": box_zhi,
+        "ins_xlo": xmin + 0.6 * dmax, "ins_xhi": xmax - 0.6 * dmax,
+        "ins_ylo": 0.55 * dmax, "ins_yhi": B - 0.55 * dmax,
+        "ins_zlo": ins_zlo, "ins_zhi": ins_zhi, "n_insert": n,
+        "meshes": {"wall": wall, "gate": gate, "meter": meter, "catch": catch},
+        "meter_side": meter_side, "catch_side": catch_side,
+    }
+
+
+def deck_text(case: Case) -> str:
+    p, d = case.params, case.derived
+    geo = geometry(case)
+    c, num = p["contact"], p["numerics"]
+    rolling = c["rolling_friction"] > 0
+    seeds = [next_prime(num["seed"])]
+    for _ in range(len(d["size_classes"]) + 2):
+        seeds.append(next_prime(seeds[-1] + 1))
+    classes = d["size_classes"]
+    tmpl_fixes = []
+    pdd = []
+    for i, cl in enumerate(classes):
+        tmpl_fixes.append(f"fix pts{i + 1} all particletemplate/sphere {seeds[3 + i]} atom_type 1 "
+                          f"density constant ${{rho}} radius constant {cl['diameter'] / 2:.9e}")
+        pdd.append(f"pts{i + 1} {cl['mass_fraction']:.9f}")
+    values = dict(
+        name=case.name, description=p["case"]["description"] or "(no description)",
+        width=p["geometry"]["width"], gap=p["geometry"]["gap"],
+        orifice_opening=p["geometry"]["orifice_opening"],
+        density=p["grains"]["density"], youngs_modulus=c["youngs_modulus"],
+        poisson_ratio=c["poisson_ratio"], restitution=c["restitution"], friction=c["friction"],
+        wall_friction=c["wall_friction"], side_wall_friction=c["side_wall_friction"],
+        rolling_friction=c["rolling_friction"],
+        timestep=d["timestep"], timestep_fraction=num["timestep_fraction"],
+        rayleigh_time=f"{d['rayleigh_time']:.4e}",
+        skin=0.4 * p["grains"]["diameter"],
+        dump_every=d["dump_every"], restart_every=d["restart_every"],
+        thermo_every=d["thermo_every"], settle_chunk=d["thermo_every"] * 5,
+        settle_steps_max=d["settle_steps_max"],
+        settle_ke_total=num["settle_ke"] * d["grain_count_estimate"],
+        seed=seeds[0], seed2=seeds[1], seed3=seeds[2],
+        rolling_comment=" and rolling friction (cdt)" if rolling else "",
+        rolling_model=" rolling_friction cdt" if rolling else "",
+        rolling_property=("fix m5 all property/global coefficientRollingFriction peratomtypepair 3 "
+                          + " ".join(["${mu_roll}"] * 9)) if rolling else "# (no rolling friction)",
+        template_fixes="\n".join(tmpl_fixes), n_classes=len(classes), pdd_list=" ".join(pdd),
+        **{k: v for k, v in geo.items() if k != "meshes"},
+    )
+    values = {k: (f"{v:.8g}" if isinstance(v, float) else v) for k, v in values.items()}
+    return _AtTemplate(TEMPLATE.read_text()).substitute(values)
+
+
+def atomic_write(path: Path, text: str):
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
+def render(case: Case, run_dir) -> Path:
+    run_dir = Path(run_dir)
+    for sub in ("meshes", "dumps", "restart", "post"):
+        (run_dir / sub).mkdir(parents=True, exist_ok=True)
+    geo = geometry(case)
+    for name, tris in geo["meshes"].items():
+        atomic_write(run_dir / "meshes" / f"{name}.stl", stl_text(name, tris))
+    atomic_write(run_dir / "case.json", case.to_json())
+    atomic_write(run_dir / "in.silo", deck_text(case))
+    return run_dir / "in.silo"
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("case", help="case TOML file")
+    ap.add_argument("run_dir", help="run directory to (re)write")
+    a = ap.parse_args(argv)
+    try:
+        case = load_case(a.case)
+    except ValueError as exc:
+        sys.exit(f"error: {exc}")
+    deck = render(case, a.run_dir)
+    d = case.derived
+    print(f"rendered {deck}: ~{d['grain_count_estimate']} grains, dt = {d['timestep']:.3e} s, "
+          f"{d['drain_steps']} drain steps, H^ {d['Hhat_start']:.3f} -> {d['Hhat_end_estimate']:.3f}")
+
+
+if __name__ == "__main__":
+    main()

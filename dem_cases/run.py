@@ -1,0 +1,312 @@
+"""Run a rendered silo case through LIGGGHTS: fill, then drain, resumable.
+
+    python -m dem_cases.run runs/<case> --np 2
+
+Stages and the files that mark them done (each written atomically, last):
+- fill: ``restart/filled.restart`` and ``fill.json`` (grain count, measured fill height,
+  settled solid fraction, largest overlap).
+- drain: ``dumps/dump.<step>.bin`` frames, ``restart/drain.<step>.restart`` checkpoints,
+  ``thermo.txt`` (one row per thermo output), ``outflow.txt`` and finally ``run.json``
+  and ``dumps.done``.
+
+After an interruption the same command resumes from the newest drain restart: frames
+written after that restart are deleted first and rewritten by the resumed run, so no
+frame is lost or duplicated. A LIGGGHTS error, grains lost other than through the
+orifice, or a jam (no outflow for ``numerics.jam_window`` seconds) stops the run with a
+message and leaves no ``dumps.done``.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import re
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+THERMO_COLS = ["step", "time", "atoms", "ke", "rke", "meter_mass", "meter_count",
+               "catch_mass", "catch_count", "zmax", "cpu"]
+
+
+class RunError(RuntimeError):
+    pass
+
+
+def atomic_write(path: Path, text: str):
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
+def liggghts_command(np_: int, deck: str, variables: dict, log: str) -> list[str]:
+    exe = shutil.which("liggghts")
+    if exe is None:
+        raise RunError("liggghts not found on PATH: run `make deps` (installs the Debian package)")
+    args = [exe, "-in", deck, "-log", log]
+    for k, v in variables.items():
+        args += ["-var", k, str(v)]
+    if np_ == 1:
+        return args
+    mpirun = ["mpirun", "--bind-to", "none", "-np", str(np_)]
+    if os.geteuid() == 0:
+        mpirun.insert(1, "--allow-run-as-root")
+    return mpirun + args
+
+
+def _fmt_time(s: float) -> str:
+    s = max(int(s), 0)
+    return f"{s // 3600:d}:{s % 3600 // 60:02d}:{s % 60:02d}"
+
+
+def step_of(path: Path) -> int:
+    return int(path.name.split(".")[1])
+
+
+def surface_height(x, z, r, xmin, xmax, D):
+    """Mean free-surface height of a settled bed: the top of the highest grain in each
+    column of width 2 D, averaged over the columns."""
+    edges = np.arange(xmin, xmax + 1e-12, 2 * D)
+    idx = np.clip(np.digitize(x, edges) - 1, 0, len(edges) - 2)
+    top = np.full(len(edges) - 1, -np.inf)
+    np.maximum.at(top, idx, z + r)
+    return float(np.mean(top[np.isfinite(top)]))
+
+
+def max_overlap(pos, r):
+    """Largest grain-grain overlap (m), by a k-d tree over all pairs closer than 2 r_max."""
+    from scipy.spatial import cKDTree
+    tree = cKDTree(pos)
+    pairs = tree.query_pairs(2 * r.max(), output_type="ndarray")
+    if len(pairs) == 0:
+        return 0.0
+    d = np.linalg.norm(pos[pairs[:, 0]] - pos[pairs[:, 1]], axis=1)
+    return float(max((r[pairs[:, 0]] + r[pairs[:, 1]] - d).max(), 0.0))
+
+
+class Runner:
+    def __init__(self, run_dir, np_: int = 1, quiet: bool = False):
+        self.dir = Path(run_dir).resolve()
+        self.np = np_
+        self.quiet = quiet
+        info = json.loads((self.dir / "case.json").read_text())
+        self.params, self.derived = info["params"], info["derived"]
+        if np_ < 1 or np_ > 256:
+            raise RunError(f"np = {np_}: allowed range is [1, 256]")
+
+    def say(self, msg: str):
+        if not self.quiet:
+            print(msg, flush=True)
+
+    # ------------------------------------------------------------------ stages
+    def fill(self):
+        if (self.dir / "fill.json").exists() and (self.dir / "restart/filled.restart").exists():
+            return json.loads((self.dir / "fill.json").read_text())
+        self.say(f"[fill] {self.dir.name}: inserting ~{self.derived['grain_count_estimate']} grains "
+                 "and settling")
+        (self.dir / "restart/filled.restart").unlink(missing_ok=True)
+        t0 = time.time()
+        out = self._liggghts({"stage": 1}, "log.fill", total_steps=self.derived["settle_steps_max"],
+                             stage="fill")
+        m = re.search(r"SILO-FILLED step (\d+) time (\S+) atoms (\d+)", out)
+        if not m or not (self.dir / "restart/filled.restart").exists():
+            raise RunError(f"fill stage of {self.dir.name} did not finish; see {self.dir}/log.fill")
+        step, t, atoms = int(m.group(1)), float(m.group(2)), int(m.group(3))
+        if atoms < 0.95 * self.derived["grain_count_estimate"]:
+            raise RunError(f"fill inserted only {atoms} of {self.derived['grain_count_estimate']} "
+                           "grains: the insertion region is too small for this case")
+        a = np.loadtxt(self.dir / "dumps/filled.txt", skiprows=9)
+        a = a[np.argsort(a[:, 0])]
+        g = self.params["geometry"]
+        D = self.params["grains"]["diameter"]
+        x, z, r = a[:, 2], a[:, 4], a[:, 8]
+        xmin = -g["width"]
+        xmax = 0.0 if g["orifice"] == "side" else g["width"]
+        H = surface_height(x, z, r, xmin, xmax, D)
+        zf = -g["orifice_height"]
+        # bulk solid fraction: 3 D away from floor and surface, 1 D from the side walls
+        lo, hi = zf + 3 * D, H - 3 * D
+        inside = (z > lo) & (z < hi) & (x > xmin + D) & (x < xmax - D)
+        vol = (hi - lo) * (xmax - xmin - 2 * D) * g["gap"]
+        phi = float(np.sum(4 / 3 * np.pi * r[inside] ** 3) / vol)
+        info = {"step": step, "time": t, "atoms": atoms, "fill_height": H, "solid_fraction": phi,
+                "max_overlap_over_D": max_overlap(a[:, 2:5], r) / D, "wall_time": time.time() - t0}
+        atomic_write(self.dir / "fill.json", json.dumps(info, indent=2))
+        self.say(f"[fill] done: {atoms} grains, H = {H * 1e3:.1f} mm, solid fraction {phi:.3f}, "
+                 f"largest overlap {info['max_overlap_over_D'] * 100:.2f} % of D, "
+                 f"{info['wall_time']:.0f} s")
+        return info
+
+    def drain(self, fill: dict):
+        d, g = self.derived, self.params["geometry"]
+        end_step = fill["step"] + d["drain_steps"]
+        n_stop = 0
+        fh = self.params["drain"]["final_height"]
+        if fh is not None:
+            # grains left when the mean surface reaches final_height, at the fill's packing
+            zf = -g["orifice_height"]
+            n_stop = int(fill["atoms"] * (fh - zf) / (fill["fill_height"] - zf))
+            end_step = fill["step"] + 20 * d["drain_steps"]  # generous cap, the height stops it
+        restarts = sorted((self.dir / "restart").glob("drain.*.restart"), key=step_of)
+        thermo_path = self.dir / "thermo.txt"
+        if restarts:
+            start = restarts[-1]
+            s0 = step_of(start)
+            self.say(f"[drain] resuming {self.dir.name} from step {s0}")
+        else:
+            start = self.dir / "restart/filled.restart"
+            s0 = fill["step"]
+        # frames after the restart are rewritten by this run; earlier ones stay
+        for f in (self.dir / "dumps").glob("dump.*.bin"):
+            if step_of(f) > s0:
+                f.unlink()
+        for f in restarts:
+            if step_of(f) > s0:
+                f.unlink()
+        rows = []
+        if thermo_path.exists() and restarts:
+            prev = np.loadtxt(thermo_path, ndmin=2)
+            rows = [list(r) for r in prev if r[0] <= s0]
+        self._rows = rows
+        self._fill = fill
+        t0 = time.time()
+        out = self._liggghts({"stage": 2, "restart_file": str(start.relative_to(self.dir)),
+                              "end_step": end_step, "n_stop": n_stop},
+                             f"log.drain.{s0}", total_steps=end_step, stage="drain", first_step=s0)
+        if "SILO-DRAINED" not in out:
+            raise RunError(f"drain stage of {self.dir.name} did not finish; see log.drain.{s0}")
+        wall = time.time() - t0
+        rows = np.array(self._rows)
+        header = " ".join(THERMO_COLS)
+        np.savetxt(thermo_path.with_suffix(".tmp"), rows, header=header, fmt="%.10g")
+        os.replace(thermo_path.with_suffix(".tmp"), thermo_path)
+        rho = self.params["grains"]["density"]
+        outflow = np.column_stack([rows[:, 1] - fill["time"], rows[:, 5] + rows[:, 7],
+                                   rows[:, 6] + rows[:, 8], rows[:, 2]])
+        np.savetxt(self.dir / "outflow.tmp", outflow, fmt="%.10g",
+                   header="time_since_open_s metered_mass_kg metered_count atoms")
+        os.replace(self.dir / "outflow.tmp", self.dir / "outflow.txt")
+        version = re.search(r"LIGGGHTS \(Version ([^,]+)", out)
+        steps_run = int(rows[-1, 0]) - s0
+        info = {"liggghts_version": version.group(1) if version else "unknown", "np": self.np,
+                "drain_wall_time": wall, "drain_steps_this_segment": steps_run,
+                "fill_wall_time": fill.get("wall_time"),
+                "particle_steps_per_s": float(np.mean(rows[rows[:, 0] > s0, 2]) * steps_run / wall)
+                if steps_run else None,
+                "end_step": int(rows[-1, 0]), "grains_left": int(rows[-1, 2]),
+                "resumed_from": s0 if restarts else None, "density": rho}
+        atomic_write(self.dir / "run.json", json.dumps(info, indent=2))
+        atomic_write(self.dir / "dumps.done", "complete\n")
+        self.say(f"[drain] done: {int(rows[-1, 6] + rows[-1, 8])} grains metered, "
+                 f"{int(rows[-1, 2])} left, {wall:.0f} s wall")
+
+    # ----------------------------------------------------------------- process
+    def _check_row(self, row):
+        """Physics guards on one thermo row of the drain stage."""
+        step, t, atoms = row[0], row[1], row[2]
+        counted = row[6] + row[8]
+        lost = self._fill["atoms"] - atoms - counted
+        if lost > 0:
+            raise RunError(f"{int(lost)} grains left the silo other than through the orifice "
+                           f"(step {int(step)}, t = {t:.4f} s)")
+        window = self.params["numerics"]["jam_window"]
+        past = [r for r in self._rows if r[1] <= t - window]
+        if past and t - self._fill["time"] > window and past[-1][6] + past[-1][8] == counted \
+                and atoms > 0:
+            raise RunError(f"jam: no grain left through the orifice between t = {past[-1][1]:.3f} s "
+                           f"and t = {t:.3f} s (window numerics.jam_window = {window} s)")
+
+    def _liggghts(self, variables, log, total_steps, stage, first_step=0):
+        cmd = liggghts_command(self.np, "in.silo", variables, log)
+        proc = subprocess.Popen(cmd, cwd=self.dir, stdout=subprocess.PIPE,
+                                stderr=subprocess.STDOUT, text=True, bufsize=1,
+                                start_new_session=True)
+        lines, t0, last = [], time.time(), 0.0
+        dt = self.derived["timestep"]
+        num_re = re.compile(r"^\s*\d+(\s+[-+0-9.eE]+){%d}\s*$" % (len(THERMO_COLS) - 1))
+        try:
+            for line in proc.stdout:
+                lines.append(line)
+                if "ERROR" in line:
+                    raise RunError(f"LIGGGHTS {stage} stage: {line.strip()} (see {self.dir / log})")
+                if "SILO-ERROR" in line:
+                    raise RunError(line.strip().replace("SILO-ERROR: ", ""))
+                parts = line.split()
+                if stage == "drain" and num_re.match(line):
+                    row = [float(v) for v in parts]
+                    if self._rows and row[0] <= self._rows[-1][0]:
+                        continue  # first row of a chunk repeats the last of the previous one
+                    self._check_row(row)
+                    self._rows.append(row)
+                    step = row[0]
+                elif stage == "fill" and len(parts) == 6 and parts[0].isdigit():
+                    step = float(parts[0])
+                else:
+                    continue
+                now = time.time()
+                if now - last > 5.0:
+                    last = now
+                    done = (step - first_step) / max(total_steps - first_step, 1)
+                    rate = (now - t0) / max(done, 1e-9)
+                    extra = ""
+                    if stage == "drain":
+                        extra = f", {int(row[2])} grains, {int(row[6] + row[8])} out"
+                        eta = f", ETA {_fmt_time(rate - (now - t0))}" if done > 0.02 else ""
+                    else:
+                        eta = ""
+                    self.say(f"[{stage}] step {int(step)}/{int(total_steps)} ({100 * done:.0f} %), "
+                             f"t = {step * dt:.3f} s{extra}, wall {_fmt_time(now - t0)}{eta}")
+            proc.wait()
+        except BaseException:
+            os.killpg(proc.pid, signal.SIGTERM)
+            proc.wait()
+            raise
+        if proc.returncode != 0:
+            tail = "".join(lines[-5:])
+            raise RunError(f"LIGGGHTS exited with code {proc.returncode} in the {stage} stage:\n{tail}")
+        return "".join(lines)
+
+    def deck_hash(self) -> str:
+        import hashlib
+        h = hashlib.sha256((self.dir / "in.silo").read_bytes())
+        for m in sorted((self.dir / "meshes").glob("*.stl")):
+            h.update(m.read_bytes())
+        return h.hexdigest()[:16]
+
+    def clean(self):
+        """Remove every output of an earlier deck (its restarts cannot be resumed)."""
+        for pattern in ("dumps/*", "restart/*", "log.*", "fill.json", "thermo.txt", "outflow.txt",
+                        "run.json", "dumps.done"):
+            for f in self.dir.glob(pattern):
+                f.unlink()
+
+    def run(self):
+        stamp = self.dir / "deck.sha"
+        if not stamp.exists() or stamp.read_text().strip() != self.deck_hash():
+            self.clean()
+            atomic_write(stamp, self.deck_hash() + "\n")
+        if (self.dir / "dumps.done").exists():
+            self.say(f"{self.dir.name}: already complete (dumps.done)")
+            return
+        fill = self.fill()
+        self.drain(fill)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description="Fill and drain a rendered silo case (resumable).")
+    ap.add_argument("run_dir")
+    ap.add_argument("--np", type=int, default=int(os.environ.get("NP", "1")), help="MPI ranks")
+    a = ap.parse_args(argv)
+    try:
+        Runner(a.run_dir, a.np).run()
+    except (RunError, ValueError, FileNotFoundError) as exc:
+        sys.exit(f"error: {exc}")
+
+
+if __name__ == "__main__":
+    main()
