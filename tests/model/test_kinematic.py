@@ -1,0 +1,145 @@
+"""Deep flow (2.1)-(2.10) and the current (4.2)-(4.5) against independent answers."""
+import numpy as np
+import pytest
+
+from model import kinematic as k
+
+
+@pytest.mark.parametrize("Z", [1e-4, 3e-3, 0.02, 0.1, 0.5, 10.0])
+def test_diffusion_equation_residual(Z):
+    # (2.3) in hat units: dW/dZ = d2W/dX2. Central differences with steps eps have
+    # truncation error ~ eps^2 W'''' ~ eps^2 / Z^2 relative; eps = 1e-3 sqrt(Z) keeps it,
+    # and round-off (1e-16 / eps^2), below 1e-4 of the terms' scale.
+    X = np.linspace(-0.95, -0.05, 19)
+    e = 1e-3 * np.sqrt(Z)
+    dWdZ = (k.vertical_velocity(X, Z + e * np.sqrt(Z)) - k.vertical_velocity(X, Z - e * np.sqrt(Z))) / (2 * e * np.sqrt(Z))
+    d2W = (k.vertical_velocity(X + e, Z) - 2 * k.vertical_velocity(X, Z) + k.vertical_velocity(X - e, Z)) / e ** 2
+    scale = np.abs(d2W).max() + np.abs(dWdZ).max() + 1e-300
+    assert np.abs(dWdZ - d2W).max() / scale < 1e-4
+
+
+@pytest.mark.parametrize("Z", [1e-3, 0.05, 1.0])
+def test_no_flux_walls(Z):
+    # (2.4): U = -dW/dX = 0 on both walls (exactly, by symmetry of the images / sines)
+    assert abs(k.horizontal_velocity(-1.0, Z)) < 1e-9
+    assert abs(k.horizontal_velocity(0.0, Z)) < 1e-9
+
+
+@pytest.mark.parametrize("Z", [1e-4, 0.01, 0.3, 10.0])
+def test_total_flux_is_minus_one(Z):
+    # integral of W^ over [-1, 0] is -1 at every height; Gauss-Legendre with 400 nodes
+    # resolves the Gaussian of width sqrt(Z) >= 0.01 to round-off
+    xg, wg = np.polynomial.legendre.leggauss(400)
+    if Z < 1e-3:  # concentrate nodes near the sink for very thin kernels
+        X = -0.5 * (xg + 1) * 0.2
+        inner = np.dot(wg * 0.1, k.vertical_velocity(X, Z))
+        X2 = -0.2 - 0.5 * (xg + 1) * 0.8
+        total = inner + np.dot(wg * 0.4, k.vertical_velocity(X2, Z))
+    else:
+        X = -0.5 * (xg + 1)
+        total = np.dot(wg * 0.5, k.vertical_velocity(X, Z))
+    assert total == pytest.approx(-1.0, abs=1e-9)
+
+
+@pytest.mark.parametrize("Z", [0.002, 0.05, 0.2, 0.8])
+def test_green_functions_match_series(Z):
+    # both truncated to far below 1e-12: the two representations of one solution agree
+    X = np.linspace(-1, 0, 41)
+    Zs = np.full_like(X, Z)
+    img = 1 - k._images(X, Zs, 40, "G")
+    ser = k._series(X, Zs, 4000, "1+W")
+    assert np.abs(img - ser).max() < 1e-10
+    assert np.abs((X - k._images(X, Zs, 40, "phi")) - k._series(X, Zs, 4000, "J")).max() < 1e-10
+
+
+@pytest.mark.parametrize("Z", [1e-3, 0.04, 2.0])
+def test_streamfunction_derivatives(Z):
+    # (2.6): dPsi/dX = -W and dPsi/dZ = U (hat units), central differences (error ~1e-7)
+    X = np.linspace(-0.9, -0.1, 9)
+    e = 1e-5
+    dPdX = (k.streamfunction(X + e, Z) - k.streamfunction(X - e, Z)) / (2 * e)
+    assert np.allclose(dPdX, -k.vertical_velocity(X, Z), atol=1e-6 * (1 + 1 / np.sqrt(Z)))
+    ez = 1e-5 * Z
+    dPdZ = (k.streamfunction(X, Z + ez) - k.streamfunction(X, Z - ez)) / (2 * ez)
+    assert np.allclose(dPdZ, k.horizontal_velocity(X, Z), atol=1e-5 * (1 + 1 / Z))
+
+
+def test_streamfunction_boundary_values():
+    for Z in (1e-4, 0.1, 10.0):
+        assert k.streamfunction(-1.0, Z) == pytest.approx(-1.0, abs=1e-10)
+        assert k.streamfunction(0.0, Z) == pytest.approx(0.0, abs=1e-10)
+
+
+@pytest.mark.parametrize("Z,J,X", [(0.02, 0.57109, -0.3327), (0.05, 0.39610, -0.4302),
+                                   (0.1, 0.23756, -0.4836)])
+def test_max_current_reference_values(Z, J, X):
+    # PAPER-NOTES reference values (60 images), given to 5 and 4 decimals
+    jm, xm = k.max_current(Z)
+    assert jm == pytest.approx(J, abs=6e-6)
+    assert xm == pytest.approx(X, abs=6e-5)
+
+
+def test_max_current_is_the_maximum():
+    # brute force over a fine X grid (spacing 1e-5: J differs from its max by < 1e-9)
+    for Z in (0.003, 0.07, 0.4):
+        X = np.linspace(-1, 0, 100001)
+        J = k.current(X, Z)
+        jm, xm = k.max_current(Z)
+        assert jm == pytest.approx(J.max(), abs=1e-9)
+        assert jm >= J.max() - 1e-12
+        assert xm == pytest.approx(X[J.argmax()], abs=2e-5)
+
+
+def test_current_nonnegative_and_limits():
+    X = np.linspace(-1, 0, 201)
+    for Z in (1e-4, 0.01, 0.2, 5.0):
+        assert (k.current(X, Z) >= -1e-12).all()
+    # Z^ -> 0: one Green function is exact up to exp(-1/4Z); its maximum is where G = 1,
+    # X = -2 (Z ln(1/(pi Z)^1/2))^1/2, and J = X - erf(X / 2 Z^1/2) there (closed form)
+    from scipy.special import erf
+    Z = 1e-6
+    xm0 = -2 * np.sqrt(Z * np.log(1 / np.sqrt(np.pi * Z)))
+    jm, xm = k.max_current(Z)
+    assert xm == pytest.approx(xm0, abs=1e-12)
+    assert jm == pytest.approx(xm0 - erf(xm0 / (2 * np.sqrt(Z))), abs=1e-12)
+    # Z^ -> infinity: one cosine term, J = -(2/pi) sin(pi X) exp(-pi^2 Z), max at X = -1/2
+    jm, xm = k.max_current(10.0)
+    assert jm == pytest.approx(2 / np.pi * np.exp(-np.pi ** 2 * 10), rel=1e-6)
+    assert xm == pytest.approx(-0.5, abs=1e-9)
+
+
+def test_inverse_of_max_current():
+    Z = np.array([1e-3, 0.01, 0.05, 0.2, 1.0])
+    J = k.max_current(Z)[0]
+    assert np.allclose(k.height_for_current(J), Z, rtol=1e-9)
+
+
+def test_dimensional_wrappers_side_and_bottom():
+    L, K, Q = 0.06, 1e-3, 6e-4
+    side = k.DeepFlow(L, K, Q)
+    X = np.linspace(-L, 0, 601)
+    # total downward flux through a cross-section is the outflow Q (per unit gap)
+    assert np.trapezoid(side.W(X, 0.05), X) == pytest.approx(-Q, rel=1e-5)
+    bottom = k.DeepFlow.from_outflow(L, K, 2 * Q, geometry="bottom")
+    Xb = np.linspace(-L, L, 1201)
+    assert np.trapezoid(bottom.W(Xb, 0.05), Xb) == pytest.approx(-2 * Q, rel=1e-5)
+    # mirror symmetry about the axis: W even, U odd
+    assert np.allclose(bottom.W(Xb, 0.03), bottom.W(-Xb, 0.03))
+    assert np.allclose(bottom.U(Xb, 0.03), -bottom.U(-Xb, 0.03))
+    assert side.hdot == pytest.approx(-Q / L)
+
+
+@pytest.mark.parametrize("call", [
+    lambda: k.vertical_velocity(-0.5, 0.0),
+    lambda: k.vertical_velocity(-0.5, -1.0),
+    lambda: k.current(0.5, 0.1),
+    lambda: k.streamfunction(np.nan, 0.1),
+    lambda: k.max_current(np.array([0.1, -0.1])),
+    lambda: k.DeepFlow(-1.0, 1e-3, 1e-4),
+    lambda: k.DeepFlow(0.06, 0.0, 1e-4),
+    lambda: k.DeepFlow(0.06, 1e-3, np.nan),
+    lambda: k.height_for_current(1.2),
+])
+def test_bad_input_names_parameter(call):
+    with pytest.raises(ValueError, match=r"(Z\^|X\^|L|K|Q|J\^max) = "):
+        call()
