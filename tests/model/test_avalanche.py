@@ -108,8 +108,16 @@ def test_composite_streamfunction_matches_deep_flow_below_layer():
     Xs = -m.L / 2 + xs * ca + zs * sa
     Zs = H - xs * sa + zs * ca
     psi = m.streamfunction(Xs, Zs, H, sol)
-    # basal matching is applied on the tilted line, not the true base: error ~ dPsi0/dz * h
-    assert np.abs(psi + m.deep.hdot * Xs).max() < 0.05 * m.Q
+    # basal matching is applied on the tilted line (2.26), not at the true base, and the
+    # deep flow is evaluated at the point itself: the mismatch is bounded by the deep
+    # flow's gradient |grad psi_0| = |(U0, W0 - Hdot)| times the distance |z~| + h from
+    # the tilted line
+    Xl, Zl = av.tilted_line(sol.xhat[20:-20], H, m.L, m.alpha)
+    grad = np.hypot(m.deep.U(Xl, Zl), m.deep.W(Xl, Zl) - m.deep.hdot)
+    bound = grad.max() * (np.abs(d["z"][20:-20]) + d["h"][20:-20]).max()
+    err = np.abs(psi + m.deep.hdot * Xs)
+    assert np.isfinite(err).all()
+    assert err.max() < bound
 
 
 @pytest.mark.parametrize("call", [
