@@ -63,7 +63,7 @@ SCHEMA: dict[str, dict[str, tuple[dict, object]]] = {
         "density": (_num(1.0, 30000.0), 2450.0),                        # rho_s, kg/m^3
     },
     "contact": {
-        "youngs_modulus": (_num(1e4, 1e12), 1.5e7),                      # Pa (softened)
+        "youngs_modulus": (_num(1e4, 1e12), 2.5e7),                      # Pa (softened)
         "poisson_ratio": (_num(0.0, 0.5, hi_open=True), 0.25),
         "restitution": (_num(0.05, 1.0), 0.6),
         "friction": (_num(0.0, 2.0), 0.5),                              # grain-grain

@@ -186,10 +186,10 @@ class Runner:
         np.savetxt(thermo_path.with_suffix(".tmp"), rows, header=header, fmt="%.10g")
         os.replace(thermo_path.with_suffix(".tmp"), thermo_path)
         rho = self.params["grains"]["density"]
-        outflow = np.column_stack([rows[:, 1] - fill["time"], rows[:, 5] + rows[:, 7],
+        outflow = np.column_stack([rows[:, 1], rows[:, 1] - fill["time"], rows[:, 5] + rows[:, 7],
                                    rows[:, 6] + rows[:, 8], rows[:, 2]])
         np.savetxt(self.dir / "outflow.tmp", outflow, fmt="%.10g",
-                   header="time_since_open_s metered_mass_kg metered_count atoms")
+                   header="time_s time_since_open_s metered_mass_kg metered_count atoms")
         os.replace(self.dir / "outflow.tmp", self.dir / "outflow.txt")
         version = re.search(r"LIGGGHTS \(Version ([^,]+)", out)
         steps_run = int(rows[-1, 0]) - s0

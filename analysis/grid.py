@@ -1,0 +1,153 @@
+"""Coarse-graining of grains onto an (X, Z) grid, averaged over the gap.
+
+``Accumulator`` owns the sums of one field set; ``add`` takes one frame's grains (any
+count), ``fields`` normalises once at the end. Two kernels:
+
+- ``bins``: Heaviside cells, as the paper's PTV cells; each grain counts in the cell of its
+  centre (its whole volume, so the coarse-grained solid volume equals the grains' volume).
+- ``gaussian``: each grain's volume spread over the cells by the cell-integrated Gaussian
+  of standard deviation ``width`` (default D/2, full width at half maximum 1.18 D),
+  truncated at 3 widths and renormalised over the cells inside the grid, so the total
+  solid volume is conserved exactly and the fields do not hinge on bin placement.
+
+Solid fraction phi = (grain volume in a cell) / (cell area x gap), averaged over the
+frames in which the cell was sampled; velocities are mass-weighted (grain mass = rho_s x
+volume with one density), i.e. U = sum(V_i u_i w_i) / sum(V_i w_i).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.special import erf
+
+KERNELS = ("bins", "gaussian")
+
+
+@dataclass(frozen=True)
+class Grid:
+    x_edges: np.ndarray
+    z_edges: np.ndarray
+    gap: float
+
+    @classmethod
+    def regular(cls, x0, x1, z0, z1, dx, dz, gap):
+        nx = max(int(round((x1 - x0) / dx)), 1)
+        nz = max(int(round((z1 - z0) / dz)), 1)
+        return cls(np.linspace(x0, x1, nx + 1), np.linspace(z0, z1, nz + 1), float(gap))
+
+    @property
+    def x(self):
+        return 0.5 * (self.x_edges[1:] + self.x_edges[:-1])
+
+    @property
+    def z(self):
+        return 0.5 * (self.z_edges[1:] + self.z_edges[:-1])
+
+    @property
+    def shape(self):
+        return (len(self.z_edges) - 1, len(self.x_edges) - 1)
+
+    @property
+    def cell_volume(self):
+        return np.outer(np.diff(self.z_edges), np.diff(self.x_edges)) * self.gap
+
+
+def _axis_weights(p, edges, width, k):
+    """Cell-integrated 1-D Gaussian weights of points p over cells i0-k..i0+k around the
+    cell i0 of each point; cells outside the grid get weight 0."""
+    n = len(edges) - 1
+    d = edges[1] - edges[0]
+    i0 = np.floor((p - edges[0]) / d).astype(np.int64)
+    offs = np.arange(-k, k + 1)
+    idx = i0[:, None] + offs[None, :]
+    lo = edges[0] + idx * d
+    s = np.sqrt(2.0) * width
+    w = 0.5 * (erf((lo + d - p[:, None]) / s) - erf((lo - p[:, None]) / s))
+    inside = (idx >= 0) & (idx < n)
+    return np.where(inside, w, 0.0), np.clip(idx, 0, n - 1)
+
+
+class Accumulator:
+    """Time-summed grain volume, momentum and kinetic energy on a grid (streaming)."""
+
+    FIELDS = ("vol", "vol_u", "vol_w", "vol_e", "count")
+
+    def __init__(self, grid: Grid, kernel: str = "gaussian", width: float | None = None):
+        if kernel not in KERNELS:
+            raise ValueError(f"kernel = {kernel!r}: allowed values are {', '.join(KERNELS)}")
+        if kernel == "gaussian":
+            if width is None or not width > 0:
+                raise ValueError(f"width = {width!r}: a positive kernel width (m) is needed")
+        self.grid, self.kernel, self.width = grid, kernel, width
+        n = grid.shape[0] * grid.shape[1]
+        self.sums = {f: np.zeros(n) for f in self.FIELDS}
+        self.frames = np.zeros(n)      # frames in which each cell was sampled
+        self.nframes = 0
+        if kernel == "gaussian":
+            dx = grid.x_edges[1] - grid.x_edges[0]
+            dz = grid.z_edges[1] - grid.z_edges[0]
+            self.kx = int(np.ceil(3 * width / dx))
+            self.kz = int(np.ceil(3 * width / dz))
+
+    def add(self, x, z, u, w, vol, cell_mask=None):
+        """One frame: centres (x, z), velocities (u, w) and volumes of its grains.
+        ``cell_mask`` (flat, bool) limits the frame to some cells (others not sampled)."""
+        g = self.grid
+        nz, nx = g.shape
+        sampled = np.ones(nx * nz, bool) if cell_mask is None else np.asarray(cell_mask, bool).ravel()
+        self.frames += sampled
+        self.nframes += 1
+        if len(x) == 0:
+            return
+        if self.kernel == "bins":
+            ix = np.searchsorted(g.x_edges, x, side="right") - 1
+            iz = np.searchsorted(g.z_edges, z, side="right") - 1
+            ok = (ix >= 0) & (ix < nx) & (iz >= 0) & (iz < nz)
+            flat = iz[ok] * nx + ix[ok]
+            keep = sampled[flat]
+            flat = flat[keep]
+            sel = np.flatnonzero(ok)[keep]
+            wts = vol[sel]
+            vals = {"vol": wts, "vol_u": wts * u[sel], "vol_w": wts * w[sel],
+                    "vol_e": wts * (u[sel] ** 2 + w[sel] ** 2), "count": np.ones(len(sel))}
+            for f, v in vals.items():
+                self.sums[f] += np.bincount(flat, weights=v, minlength=nx * nz)
+            return
+        wx, ixs = _axis_weights(x, g.x_edges, self.width, self.kx)
+        wz, izs = _axis_weights(z, g.z_edges, self.width, self.kz)
+        norm = wx.sum(1) * wz.sum(1)
+        ok = norm > 1e-12            # grains farther than 3 widths outside the grid drop out
+        wx, wz, ixs, izs = wx[ok], wz[ok], ixs[ok], izs[ok]
+        wgt = (wz[:, :, None] * wx[:, None, :]) / norm[ok][:, None, None]
+        flat = (izs[:, :, None] * nx + ixs[:, None, :])
+        keep = sampled[flat] & (wgt > 0)
+        flat, wgt = flat[keep], wgt[keep]
+        rows = np.broadcast_to(np.flatnonzero(ok)[:, None, None], keep.shape)[keep]
+        v = vol[rows] * wgt
+        uu, ww = u[rows], w[rows]
+        self.sums["vol"] += np.bincount(flat, weights=v, minlength=nx * nz)
+        self.sums["vol_u"] += np.bincount(flat, weights=v * uu, minlength=nx * nz)
+        self.sums["vol_w"] += np.bincount(flat, weights=v * ww, minlength=nx * nz)
+        self.sums["vol_e"] += np.bincount(flat, weights=v * (uu ** 2 + ww ** 2), minlength=nx * nz)
+        self.sums["count"] += np.bincount(flat, weights=wgt, minlength=nx * nz)
+
+    def total_volume(self) -> float:
+        return float(self.sums["vol"].sum())
+
+    def fields(self, min_count: float = 1.0) -> dict:
+        """phi, U, W, speed (|mean velocity|), ke (mean of |v|^2/2, per unit mass),
+        count (grains per cell, summed over frames) and frames; velocities are NaN where
+        fewer than ``min_count`` grains were seen."""
+        g = self.grid
+        shape = g.shape
+        cellv = g.cell_volume.ravel()
+        with np.errstate(divide="ignore", invalid="ignore"):
+            phi = np.where(self.frames > 0, self.sums["vol"] / (cellv * self.frames), np.nan)
+            enough = self.sums["count"] >= min_count
+            U = np.where(enough, self.sums["vol_u"] / self.sums["vol"], np.nan)
+            W = np.where(enough, self.sums["vol_w"] / self.sums["vol"], np.nan)
+            ke = np.where(enough, 0.5 * self.sums["vol_e"] / self.sums["vol"], np.nan)
+        out = {"phi": phi, "U": U, "W": W, "speed": np.hypot(U, W), "ke": ke,
+               "count": self.sums["count"], "frames": self.frames}
+        return {k: v.reshape(shape) for k, v in out.items()}
