@@ -7,8 +7,10 @@ count), ``fields`` normalises once at the end. Two kernels:
   centre (its whole volume, so the coarse-grained solid volume equals the grains' volume).
 - ``gaussian``: each grain's volume spread over the cells by the cell-integrated Gaussian
   of standard deviation ``width`` (default D/2, full width at half maximum 1.18 D),
-  truncated at 3 widths and renormalised over the cells inside the grid, so the total
-  solid volume is conserved exactly and the fields do not hinge on bin placement.
+  reflected at the side walls (the ends of the X axis), so that the fields do not hinge
+  on bin placement and the solid volume is conserved: exactly across the width, and in Z
+  wherever a grain lies more than 3 widths inside the grid (a grain near an open end of
+  the grid, such as a window cut through the bed, keeps only its part inside).
 
 Solid fraction phi = (grain volume in a cell) / (cell area x gap), averaged over the
 frames in which the cell was sampled; velocities are mass-weighted (grain mass = rho_s x
@@ -53,17 +55,24 @@ class Grid:
         return np.outer(np.diff(self.z_edges), np.diff(self.x_edges)) * self.gap
 
 
-def _axis_weights(p, edges, width, k):
+def _axis_weights(p, edges, width, k, walls=False):
     """Cell-integrated 1-D Gaussian weights of points p over cells i0-k..i0+k around the
-    cell i0 of each point; cells outside the grid get weight 0."""
+    cell i0 of each point. Parts of the kernel beyond the grid are dropped, or, with
+    ``walls``, reflected back in at both ends (the grid ends are solid walls), which
+    keeps each grain's full volume inside the silo."""
     n = len(edges) - 1
     d = edges[1] - edges[0]
+    s = np.sqrt(2.0) * width
     i0 = np.floor((p - edges[0]) / d).astype(np.int64)
     offs = np.arange(-k, k + 1)
     idx = i0[:, None] + offs[None, :]
     lo = edges[0] + idx * d
-    s = np.sqrt(2.0) * width
-    w = 0.5 * (erf((lo + d - p[:, None]) / s) - erf((lo - p[:, None]) / s))
+
+    def cellw(q):
+        return 0.5 * (erf((lo + d - q[:, None]) / s) - erf((lo - q[:, None]) / s))
+    w = cellw(p)
+    if walls:
+        w = w + cellw(2 * edges[0] - p) + cellw(2 * edges[-1] - p)
     inside = (idx >= 0) & (idx < n)
     return np.where(inside, w, 0.0), np.clip(idx, 0, n - 1)
 
@@ -73,13 +82,14 @@ class Accumulator:
 
     FIELDS = ("vol", "vol_u", "vol_w", "vol_e", "count")
 
-    def __init__(self, grid: Grid, kernel: str = "gaussian", width: float | None = None):
+    def __init__(self, grid: Grid, kernel: str = "gaussian", width: float | None = None,
+                 x_walls: bool = True):
         if kernel not in KERNELS:
             raise ValueError(f"kernel = {kernel!r}: allowed values are {', '.join(KERNELS)}")
         if kernel == "gaussian":
             if width is None or not width > 0:
                 raise ValueError(f"width = {width!r}: a positive kernel width (m) is needed")
-        self.grid, self.kernel, self.width = grid, kernel, width
+        self.grid, self.kernel, self.width, self.x_walls = grid, kernel, width, x_walls
         n = grid.shape[0] * grid.shape[1]
         self.sums = {f: np.zeros(n) for f in self.FIELDS}
         self.frames = np.zeros(n)      # frames in which each cell was sampled
@@ -87,8 +97,13 @@ class Accumulator:
         if kernel == "gaussian":
             dx = grid.x_edges[1] - grid.x_edges[0]
             dz = grid.z_edges[1] - grid.z_edges[0]
-            self.kx = int(np.ceil(3 * width / dx))
-            self.kz = int(np.ceil(3 * width / dz))
+            self.kx = int(np.ceil(3 * width / dx)) + 1
+            self.kz = int(np.ceil(3 * width / dz)) + 1
+            # mass of the Gaussian within the +-k cells around a grain, for both axes;
+            # k >= 3 widths + 1 cell, so this is >= erf(3/sqrt 2)^2 = 0.9946 and constant
+            # to < 1e-9 whatever the grain's position in its cell
+            self._trunc = float(erf((self.kx * dx) / (np.sqrt(2) * width))
+                                * erf((self.kz * dz) / (np.sqrt(2) * width)))
 
     def add(self, x, z, u, w, vol, cell_mask=None):
         """One frame: centres (x, z), velocities (u, w) and volumes of its grains.
@@ -114,12 +129,13 @@ class Accumulator:
             for f, v in vals.items():
                 self.sums[f] += np.bincount(flat, weights=v, minlength=nx * nz)
             return
-        wx, ixs = _axis_weights(x, g.x_edges, self.width, self.kx)
+        wx, ixs = _axis_weights(x, g.x_edges, self.width, self.kx, walls=self.x_walls)
         wz, izs = _axis_weights(z, g.z_edges, self.width, self.kz)
-        norm = wx.sum(1) * wz.sum(1)
-        ok = norm > 1e-12            # grains farther than 3 widths outside the grid drop out
+        # the truncation at 3 widths leaves 0.27 % of each weight out: renormalise it per
+        # axis over the full (untruncated-domain) kernel, not over the grid
+        ok = (wx.sum(1) > 0) & (wz.sum(1) > 0)
         wx, wz, ixs, izs = wx[ok], wz[ok], ixs[ok], izs[ok]
-        wgt = (wz[:, :, None] * wx[:, None, :]) / norm[ok][:, None, None]
+        wgt = (wz[:, :, None] * wx[:, None, :]) / self._trunc
         flat = (izs[:, :, None] * nx + ixs[:, None, :])
         keep = sampled[flat] & (wgt > 0)
         flat, wgt = flat[keep], wgt[keep]

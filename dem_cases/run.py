@@ -291,7 +291,9 @@ class Runner:
             self.clean()
             atomic_write(stamp, self.deck_hash() + "\n")
         if (self.dir / "dumps.done").exists():
-            self.say(f"{self.dir.name}: already complete (dumps.done)")
+            # same deck as the complete run: nothing to redo; mark it current for make
+            os.utime(self.dir / "dumps.done")
+            self.say(f"{self.dir.name}: already complete for this deck (dumps.done)")
             return
         fill = self.fill()
         self.drain(fill)

@@ -1,0 +1,99 @@
+# Narrow-silo DEM reference harness: cases in, fields, fits and reports out.
+# Every stage is a pattern rule keyed on the case name; a stage is done when its output
+# file exists (outputs are written atomically), so `make -j` runs sweeps and an
+# interrupted `make demo` resumes where it stopped.
+
+CASE   ?= demo
+NP     ?= 2
+PYTHON ?= python3
+VENV   ?= .venv
+PY     := $(VENV)/bin/python
+
+CASES    := $(basename $(notdir $(wildcard dem_cases/cases/*.toml)))
+CAMPAIGN := $(basename $(notdir $(shell grep -l '^campaign *= *true' dem_cases/cases/*.toml)))
+MODEL_SRC    := $(wildcard model/*.py)
+ANALYSIS_SRC := $(wildcard analysis/*.py)
+RENDER_SRC   := dem_cases/case.py dem_cases/render.py dem_cases/template/in.silo.tmpl
+
+.PHONY: help deps liggghts venv demo run render coarse-grain fit report campaign test bench figures clean-case
+.SECONDARY:
+.DELETE_ON_ERROR:
+
+help:  ## list the targets
+	@echo "make demo                 run the default case end to end (installs what is missing)"
+	@echo "make test                 run the test suite (includes one real LIGGGHTS run of ci-tiny)"
+	@echo "make run CASE=name NP=2   DEM run of one case (resumes after an interruption)"
+	@echo "make report CASE=name     coarse-grain, fit and report one case"
+	@echo "make campaign [-j2]       every campaign case and reports/campaign/"
+	@echo "make bench                benchmarks (speed-ups and throughputs measured in one run)"
+	@echo "make figures              model figures (paper figures 2 and 4) in reports/model/"
+	@echo "cases: $(CASES)"
+	@echo "campaign: $(CAMPAIGN)"
+
+# ---------------------------------------------------------------- installation
+$(VENV)/.installed: requirements.txt
+	$(PYTHON) -m venv $(VENV)
+	$(VENV)/bin/pip install --quiet --upgrade pip
+	$(VENV)/bin/pip install --quiet -r requirements.txt
+	touch $@
+
+venv: $(VENV)/.installed
+
+liggghts:
+	@command -v liggghts >/dev/null 2>&1 && command -v mpirun >/dev/null 2>&1 || { \
+	  if [ "$$(id -u)" = 0 ]; then \
+	    echo "installing the Debian package liggghts (3.8.0, MPI build)"; \
+	    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends liggghts openmpi-bin >/dev/null; \
+	  else \
+	    echo "error: liggghts is missing; install it with: sudo apt-get install liggghts openmpi-bin" >&2; exit 1; \
+	  fi; }
+
+deps: venv liggghts
+
+# ---------------------------------------------------------------------- stages
+runs/%/in.silo: dem_cases/cases/%.toml $(RENDER_SRC) | $(VENV)/.installed
+	$(PY) -m dem_cases.render $< runs/$*
+
+runs/%/dumps.done: runs/%/in.silo dem_cases/run.py | liggghts
+	$(PY) -m dem_cases.run runs/$* --np $(NP)
+
+runs/%/fields.h5: runs/%/dumps.done $(ANALYSIS_SRC)
+	$(PY) -m analysis.coarse_grain --case runs/$*/case.json --dumps 'runs/$*/dumps/dump.*.bin' \
+	    --outflow runs/$*/outflow.txt -o $@
+
+runs/%/fit.json: runs/%/fields.h5 scripts/fit.py $(MODEL_SRC)
+	$(PY) scripts/fit.py runs/$*
+
+runs/%/report/index.html: runs/%/fit.json scripts/report.py
+	$(PY) scripts/report.py runs/$*
+
+render:       runs/$(CASE)/in.silo
+run:          runs/$(CASE)/dumps.done
+coarse-grain: runs/$(CASE)/fields.h5
+fit:          runs/$(CASE)/fit.json
+report:       runs/$(CASE)/report/index.html
+
+demo: deps
+	@$(MAKE) --no-print-directory report CASE=demo
+	@echo "report: runs/demo/report/index.html"
+
+# -------------------------------------------------------------------- campaign
+reports/campaign/index.html: $(foreach c,$(CAMPAIGN),runs/$(c)/fit.json) scripts/campaign.py
+	$(PY) scripts/campaign.py $(foreach c,$(CAMPAIGN),runs/$(c)) -o reports/campaign
+
+campaign: deps
+	@$(MAKE) --no-print-directory NP=$(if $(filter -j%,$(MAKEFLAGS)),1,$(NP)) reports/campaign/index.html
+	@echo "campaign report: reports/campaign/index.html"
+
+# ------------------------------------------------------------------ checks
+test: deps
+	$(PY) -m pytest -q
+
+bench: deps
+	$(PY) scripts/bench.py
+
+figures: venv
+	$(PY) scripts/model_figures.py reports/model
+
+clean-case:  ## remove one case's run directory: make clean-case CASE=name
+	rm -rf runs/$(CASE)

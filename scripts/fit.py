@@ -1,0 +1,178 @@
+"""Fit the paper's model to one run's coarse-grained fields and compare: runs/<case>/fit.json
+
+    python scripts/fit.py runs/<case>
+
+- K from J_max(Z) through (4.5) with its standard error, K from the W(X) profiles, and
+  lambda = K / B (section 4.1).
+- The avalanche model (sections 2.2-2.3) needs mu0, chi and mu_w. With a committed
+  calibration (dem_cases/calibration/<material>.json) they come from it and chi is
+  also fitted for comparison; otherwise mu_w is the case's grain-wall friction, mu0 =
+  tan(measured surface angle) and chi is fitted to k(x), and fit.json says so.
+- Normalised RMS differences model vs DEM for W, J (deep flow), q and k (layer).
+"""
+from __future__ import annotations
+
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+from scipy.optimize import minimize_scalar
+
+from silo_io import ROOT, atomic_json, load_run, nrms, windows
+
+from model import avalanche, calibrate, kinematic, scales  # noqa: E402
+
+
+def deep_rows(deep, Q, b):
+    W = deep["W"]
+    Z = deep["Z"]
+    j = deep["Jmax"] / Q
+    full = np.isfinite(W[:, :len(deep["Xhalf"])]).all(axis=1)
+    return full & (Z > 0.5 * b) & (j > 0.02) & (j < 0.98)
+
+
+def layer_model(L, K, Q, B, D, mu_w, mu0, chi):
+    return avalanche.AvalancheModel(L=L, K=K, Q=Q, B=B, D=D, mu_w=mu_w, mu0=mu0, chi=chi)
+
+
+def model_profiles(m, win):
+    """Model q(x) and k(x) at the DEM stations of one descent window."""
+    sol = m.solve(float(win["attrs"]["H"]))
+    d = m.dimensional(sol)
+    x = win["x"]
+    return (np.interp(x, d["x"], d["q"]), np.interp(x, d["x"], d["k"]), d)
+
+
+def fit_chi(L, K, Q, B, D, mu_w, mu0, wins):
+    def cost(logchi):
+        m = layer_model(L, K, Q, B, D, mu_w, mu0, math.exp(logchi))
+        r = []
+        for w in wins:
+            _, km, _ = model_profiles(m, w)
+            r.append(km - w["k"])
+        r = np.concatenate(r)
+        return float(np.sum(r ** 2))
+    res = minimize_scalar(cost, bounds=(math.log(0.02), math.log(50.0)), method="bounded",
+                          options={"xatol": 1e-4})
+    return math.exp(res.x)
+
+
+def load_calibration(case):
+    mat = case["params"]["case"].get("material", "glass")
+    path = ROOT / "dem_cases" / "calibration" / f"{mat}.json"
+    if path.is_file():
+        import json
+        return json.loads(path.read_text()), str(path.relative_to(ROOT))
+    return None, None
+
+
+def fit_run(run_dir) -> dict:
+    run_dir = Path(run_dir)
+    case, F = load_run(run_dir)
+    p = case["params"]
+    g, gr, c = p["geometry"], p["grains"], p["contact"]
+    L, B, D, b = g["width"], g["gap"], gr["diameter"], g["orifice_opening"]
+    at, deep = F["attrs"], F["deep"]
+    Q = float(at["Q"])
+    c0 = float(at["c0"])
+    ok = deep_rows(deep, Q, b)
+    if ok.sum() < 3:
+        raise SystemExit(f"error: {run_dir}: fewer than 3 usable J_max rows (0.02 < J_max/Q < 0.98)")
+    Z, X = deep["Z"], deep["Xhalf"]
+    K, K_se = calibrate.fit_kinematic_constant(Z[ok], deep["Jmax"][ok] / Q, L)
+    Kp, Kp_se = calibrate.fit_kinematic_constant_profiles(X, Z[ok], deep["W"][ok][:, :len(X)], L, Q, K0=K)
+    flow = kinematic.DeepFlow(L, K, Q)
+    XX, ZZ = np.meshgrid(X, Z[ok])
+    W_model = flow.W(np.clip(XX, -L, 0.0), ZZ)
+    J_model = flow.J(np.clip(XX, -L, 0.0), ZZ)
+    out = {
+        "case": p["case"]["name"], "geometry": g["orifice"], "L": L, "B": B, "D": D, "b": b,
+        "Q_velocities": Q, "Q_meter": float(at["Q_meter"]), "Q_ratio": float(at["Q_ratio"]),
+        "c0": c0, "Hdot": float(at["Hdot"]),
+        "K": K, "K_stderr": K_se, "K_profiles": Kp, "K_profiles_stderr": Kp_se,
+        "lambda": calibrate.gap_ratio(K, B), "lambda_stderr": K_se / B,
+        "rows_used": int(ok.sum()), "Z_range": [float(Z[ok].min()), float(Z[ok].max())],
+        "Hhat_range": [float(scales.submergence(Z[ok].min(), B, L)),
+                       float(scales.submergence(Z[ok].max(), B, L))],
+        "nrms": {"W": nrms(W_model, deep["W"][ok][:, :len(X)]),
+                 "J": nrms(J_model, deep["J"][ok])},
+        "Jmax_data": (deep["Jmax"][ok] / Q).tolist(), "Xmax_data": (deep["Xmax"][ok] / L).tolist(),
+        "Z_data": Z[ok].tolist(),
+    }
+    wins = [w for w in windows(F) if "k" in w]
+    alphas = [float(w["attrs"]["alpha"]) for w in wins if np.isfinite(w["attrs"]["alpha"])]
+    out["surface_angle_deg"] = float(np.degrees(np.mean(alphas))) if alphas else float("nan")
+    out["surface_angle_deg_windows"] = [float(np.degrees(a)) for a in alphas]
+    if not wins or not alphas:
+        out["avalanche"] = {"status": "no descent window with a layer profile"}
+        return out
+    if out["surface_angle_deg"] < 5.0:
+        # a flat surface (deep silo, H^ >~ 1: uniform drawdown) has no avalanching layer
+        out["avalanche"] = {"status": f"surface nearly flat ({out['surface_angle_deg']:.1f} deg): "
+                                      "no avalanching layer to compare"}
+        return out
+    mu_w = c["wall_friction"]
+    mu0 = math.tan(math.radians(out["surface_angle_deg"]))
+    alpha = math.atan(mu0)
+    use = [w for w in wins if float(w["attrs"]["H"]) > 0.5 * L * math.tan(alpha) + 2 * D]
+    av = {"mu_w": mu_w, "mu_w_source": "case contact.wall_friction",
+          "mu0": mu0, "mu0_source": "tan(measured surface angle)", "windows_used": len(use)}
+    if not use:
+        av["status"] = "every window too close to the orifice for the tilted line"
+        out["avalanche"] = av
+        return out
+    chi_fit = fit_chi(L, K, Q, B, D, mu_w, mu0, use)
+    cal, cal_path = load_calibration(case)
+    if cal:
+        av.update(mu0=cal["mu0"], mu0_source=cal_path, chi=cal["chi"], chi_source=cal_path,
+                  chi_fitted=chi_fit)
+        if "mu_w" in cal:
+            av.update(mu_w=cal["mu_w"], mu_w_source=cal_path)
+    else:
+        av.update(chi=chi_fit, chi_source="fitted to k(x) over the descent windows (no calibration)",
+                  chi_fitted=chi_fit)
+    m = layer_model(L, K, Q, B, D, av["mu_w"], av["mu0"], av["chi"])
+    qm, km, qd, kd = [], [], [], []
+    for w in use:
+        q_, k_, _ = model_profiles(m, w)
+        qm.append(q_)
+        km.append(k_)
+        qd.append(w["q"])
+        kd.append(w["k"])
+    av.update({
+        "Qhat": m.Qhat, "h_a": m.h_a, "S_a": m.S_a,
+        "I_max": scales.max_inertia_number(Q, B, D, av["mu_w"], av["mu0"], av["chi"], c0),
+        "nrms_q": nrms(np.concatenate(qm), np.concatenate(qd)),
+        "nrms_k": nrms(np.concatenate(km), np.concatenate(kd)),
+        "H_windows": [float(w["attrs"]["H"]) for w in use],
+        "status": "ok",
+    })
+    out["avalanche"] = av
+    out["nrms"].update(q=av["nrms_q"], k=av["nrms_k"])
+    return out
+
+
+def main(argv=None):
+    argv = argv if argv is not None else sys.argv[1:]
+    if len(argv) != 1:
+        raise SystemExit("usage: python scripts/fit.py runs/<case>")
+    run_dir = Path(argv[0])
+    res = fit_run(run_dir)
+    run_json = run_dir / "run.json"
+    if run_json.is_file():
+        import json
+        res["run"] = json.loads(run_json.read_text())
+    fill_json = run_dir / "fill.json"
+    if fill_json.is_file():
+        import json
+        res["fill"] = json.loads(fill_json.read_text())
+    atomic_json(run_dir / "fit.json", res)
+    av = res["avalanche"]
+    print(f"{res['case']}: K = {res['K'] * 1e3:.3f} +- {res['K_stderr'] * 1e3:.3f} mm "
+          f"(profiles {res['K_profiles'] * 1e3:.3f} mm), lambda = {res['lambda']:.3f}, "
+          f"surface angle {res['surface_angle_deg']:.1f} deg, chi = {av.get('chi', float('nan')):.3g}")
+
+
+if __name__ == "__main__":
+    main()

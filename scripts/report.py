@@ -1,0 +1,304 @@
+"""Model-vs-DEM report of one run: runs/<case>/report/ (figures, summary.json, index.html)
+
+    python scripts/report.py runs/<case>
+
+Figures follow the paper's comparisons (Zhou et al., sections 4.1-4.2): J_max(Z) and the
+fit of K (figure 8a), W and J profiles with the X_max locus (8b, c), streamlines model
+beside DEM (11), layer speed with the deep flow subtracted (12), q(x) and k(x) (13), and
+the layer depth with the free surface.
+"""
+from __future__ import annotations
+
+import html
+import json
+import math
+import os
+import shutil
+import sys
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from silo_io import atomic_json, load_run, windows  # noqa: E402
+
+from model import avalanche, kinematic  # noqa: E402
+from analysis import fields as afields  # noqa: E402
+
+plt.rcParams.update({"figure.dpi": 110, "font.size": 9, "axes.grid": True, "grid.alpha": 0.3})
+
+
+def save(fig, path):
+    tmp = path.with_name(path.stem + ".tmp.png")
+    fig.savefig(tmp, bbox_inches="tight")
+    plt.close(fig)
+    os.replace(tmp, path)
+
+
+def fig_jmax(fit, L, K, out):
+    fig, ax = plt.subplots(figsize=(4.2, 3.6))
+    Z = np.array(fit["Z_data"])
+    ax.plot(fit["Jmax_data"], Z / L, "ko", ms=3, label="DEM")
+    zz = np.linspace(max(Z.min(), 1e-4), Z.max(), 200)
+    jm, _ = kinematic.max_current(zz * K / L ** 2)
+    ax.plot(jm, zz / L, "b-", label=f"(4.5), K = {K * 1e3:.3f} mm")
+    ax.set_xlabel(r"$J_{max}/Q$")
+    ax.set_ylabel(r"$Z/L$")
+    ax.set_title("Maximum horizontal current (fig. 8a)")
+    ax.legend()
+    save(fig, out)
+
+
+def _heights(Z, n=5):
+    return np.unique(np.linspace(0, len(Z) - 1, n).astype(int))
+
+
+def fig_profiles(F, fit, L, K, Q, out_w, out_j):
+    deep = F["deep"]
+    X, Z = deep["Xhalf"], deep["Z"]
+    ok = np.zeros(len(Z), bool)
+    ok[np.searchsorted(Z, fit["Z_data"])] = True
+    idx = np.flatnonzero(ok)[_heights(np.flatnonzero(ok))]
+    flow = kinematic.DeepFlow(L, K, Q)
+    xf = np.linspace(-L, 0, 200)
+    colors = plt.cm.viridis(np.linspace(0, 0.9, len(idx)))
+    fig, ax = plt.subplots(figsize=(4.6, 3.6))
+    for c, i in zip(colors, idx):
+        ax.plot(X / L, deep["W"][i, :len(X)] * 1e3, "o", color=c, ms=3)
+        ax.plot(xf / L, flow.W(xf, Z[i]) * 1e3, "-", color=c, label=f"Z = {Z[i] * 1e3:.0f} mm")
+    ax.set_xlabel(r"$X/L$")
+    ax.set_ylabel(r"$W$ (mm/s)")
+    ax.set_title("Vertical velocity, DEM (dots) and (2.8) (lines) (fig. 8b)")
+    ax.legend(fontsize=7)
+    save(fig, out_w)
+    fig, ax = plt.subplots(figsize=(4.6, 3.6))
+    for c, i in zip(colors, idx):
+        ax.plot(X / L, deep["J"][i] / Q, "o", color=c, ms=3)
+        ax.plot(xf / L, flow.J(xf, Z[i]) / Q, "-", color=c, label=f"Z = {Z[i] * 1e3:.0f} mm")
+    zz = np.array(fit["Z_data"])
+    jm, xm = flow.max_current(zz)
+    ax.plot(xm / L, jm / Q, "b--", lw=1, label=r"$X_{max}$ (theory)")
+    ax.plot(fit["Xmax_data"], fit["Jmax_data"], "ko", mfc="none", ms=4, label=r"$X_{max}$ (DEM)")
+    ax.set_xlabel(r"$X/L$")
+    ax.set_ylabel(r"$J/Q$")
+    ax.set_title("Horizontal current (fig. 8c)")
+    ax.legend(fontsize=7)
+    save(fig, out_j)
+
+
+def _model(fit, av):
+    return avalanche.AvalancheModel(L=fit["L"], K=fit["K"], Q=fit["Q_velocities"], B=fit["B"],
+                                    D=fit["D"], mu_w=av["mu_w"], mu0=av["mu0"], chi=av["chi"])
+
+
+def fig_streamlines(F, fit, av, out):
+    wins = [w for w in windows(F) if "k" in w]
+    L, Q = fit["L"], fit["Q_velocities"]
+    Xg, Zr = F["surface"]["X"], F["surface"]["Zrel"]
+    n = len(wins)
+    fig, axes = plt.subplots(2, n, figsize=(2.2 * n + 0.5, 6.0), squeeze=False)
+    m = _model(fit, av) if av.get("status") == "ok" else None
+    levels = np.linspace(-Q, 0, 9)[1:-1]   # 1/8 of the outflow per streamtube (fig. 11)
+    for j, w in enumerate(wins):
+        H = float(w["attrs"]["H"])
+        Z = Zr + H
+        psi, _, _ = afields.streamfunction(Xg, Z, w["U"], w["W"], Q)
+        keep = Z > 0
+        ax = axes[1, j]
+        ax.contour(Xg / L, Z[keep] / L, np.where(np.nan_to_num(w["phi"]) > 0.25 * fit["c0"], psi, np.nan)[keep],
+                   levels=levels, colors="k", linewidths=0.8)
+        ax.set_title(f"DEM, H = {H * 1e3:.0f} mm", fontsize=8)
+        ax = axes[0, j]
+        if m is not None and H > 0.5 * L * math.tan(m.alpha):
+            XX, ZZ = np.meshgrid(np.linspace(-L, 0, 120), np.linspace(1e-4, Z.max(), 120))
+            sol = m.solve(H)
+            ax.contour(XX / L, ZZ / L, m.streamfunction(XX, ZZ, H, sol), levels=levels,
+                       colors="b", linewidths=0.8)
+        ax.set_title(f"model (4.6), H = {H * 1e3:.0f} mm", fontsize=8)
+        for a in axes[:, j]:
+            a.set_aspect("equal")
+            a.set_xlim(-1, 0)
+            a.set_xlabel(r"$X/L$")
+    axes[0, 0].set_ylabel(r"$Z/L$")
+    axes[1, 0].set_ylabel(r"$Z/L$")
+    fig.suptitle("Streamlines at Q/8 increments, model (top) and DEM (bottom) (fig. 11)")
+    save(fig, out)
+
+
+def fig_layer_speed(F, fit, av, out):
+    wins = [w for w in windows(F) if "k" in w]
+    L = fit["L"]
+    Xg, Zr = F["surface"]["X"], F["surface"]["Zrel"]
+    n = len(wins)
+    fig, axes = plt.subplots(2, n, figsize=(2.2 * n + 0.8, 4.6), squeeze=False)
+    m = _model(fit, av) if av.get("status") == "ok" else None
+    vmax = max(float(np.nanmax(np.where(np.nan_to_num(w["phi"]) > 0.25 * fit["c0"], w["dspeed"], 0)))
+               for w in wins) or 1.0
+    for j, w in enumerate(wins):
+        H = float(w["attrs"]["H"])
+        data = np.where(np.nan_to_num(w["phi"]) > 0.25 * fit["c0"], w["dspeed"], np.nan)
+        im = axes[1, j].pcolormesh(Xg / L, Zr / L, data, vmin=0, vmax=vmax, cmap="jet", shading="auto")
+        axes[1, j].set_title(f"DEM |V - V0|, H = {H * 1e3:.0f} mm", fontsize=7)
+        if m is not None and H > 0.5 * L * math.tan(m.alpha):
+            XX, ZZ = np.meshgrid(np.linspace(-L, 0, 100), H + np.linspace(Zr[0], Zr[-1], 100))
+            _, _, u = m.velocity(XX, ZZ, H)
+            axes[0, j].pcolormesh(XX / L, (ZZ - H) / L, u, vmin=0, vmax=vmax, cmap="jet", shading="auto")
+        axes[0, j].set_title(f"model u, H = {H * 1e3:.0f} mm", fontsize=7)
+        for a in axes[:, j]:
+            a.set_aspect("equal")
+            a.set_xlabel(r"$X/L$")
+    axes[0, 0].set_ylabel(r"$(Z - H)/L$")
+    axes[1, 0].set_ylabel(r"$(Z - H)/L$")
+    fig.colorbar(im, ax=axes, label="speed (m/s)", shrink=0.8)
+    fig.suptitle("Avalanching-layer speed with the deep flow subtracted (fig. 12)")
+    save(fig, out)
+
+
+def fig_qk(F, fit, av, out):
+    wins = [w for w in windows(F) if "k" in w]
+    fig, axes = plt.subplots(1, 2, figsize=(8.5, 3.5))
+    m = _model(fit, av) if av.get("status") == "ok" else None
+    colors = plt.cm.plasma(np.linspace(0, 0.85, len(wins)))
+    for c, w in zip(colors, wins):
+        H = float(w["attrs"]["H"])
+        axes[0].plot(w["x"] * 1e3, w["q"] * 1e6, "o", color=c, ms=3)
+        axes[1].plot(w["x"] * 1e3, w["k"] * 1e6, "o", color=c, ms=3)
+        if m is not None and H > 0.5 * fit["L"] * math.tan(m.alpha):
+            d = m.dimensional(m.solve(H))
+            axes[0].plot(d["x"] * 1e3, d["q"] * 1e6, "-", color=c, label=f"H = {H * 1e3:.0f} mm")
+            axes[1].plot(d["x"] * 1e3, d["k"] * 1e6, "-", color=c)
+    axes[0].set_ylabel(r"$q$ (mm$^2$/s)")
+    axes[1].set_ylabel(r"$k$ (mm$^3$/s$^2$)")
+    for a in axes:
+        a.set_xlabel("x downslope (mm)")
+    axes[0].legend(fontsize=7)
+    axes[0].set_title("Layer discharge q(x): DEM dots, model lines (fig. 13a)")
+    axes[1].set_title("Layer kinetic energy k(x) (fig. 13b)")
+    save(fig, out)
+
+
+def fig_depth(F, fit, av, out):
+    wins = [w for w in windows(F) if "k" in w]
+    fig, axes = plt.subplots(1, 2, figsize=(8.5, 3.4))
+    m = _model(fit, av) if av.get("status") == "ok" else None
+    colors = plt.cm.plasma(np.linspace(0, 0.85, len(wins)))
+    Xg = F["surface"]["X"]
+    for c, w in zip(colors, wins):
+        H = float(w["attrs"]["H"])
+        axes[0].plot(w["x"] * 1e3, w["h"] * 1e3, "o", color=c, ms=3)
+        axes[1].plot(Xg * 1e3, w["Zs"] * 1e3, "o", color=c, ms=3)
+        if m is not None and H > 0.5 * fit["L"] * math.tan(m.alpha):
+            d = m.dimensional(m.solve(H))
+            axes[0].plot(d["x"] * 1e3, d["h"] * 1e3, "-", color=c, label=f"H = {H * 1e3:.0f} mm")
+            ca, sa = math.cos(m.alpha), math.sin(m.alpha)
+            axes[1].plot((-fit["L"] / 2 + d["x"] * ca + d["z"] * sa) * 1e3,
+                         (-d["x"] * sa + d["z"] * ca) * 1e3, "-", color=c)
+    axes[0].set_xlabel("x downslope (mm)")
+    axes[0].set_ylabel("h (mm)")
+    axes[0].set_title("Layer depth h(x): DEM dots, model lines")
+    axes[1].set_xlabel("X (mm)")
+    axes[1].set_ylabel(r"$\tilde Z - H$ (mm)")
+    axes[1].set_title(f"Free surface (measured angle {fit['surface_angle_deg']:.1f} deg)")
+    axes[0].legend(fontsize=7)
+    save(fig, out)
+
+
+CAPTIONS = {
+    "jmax.png": "Maximum horizontal current J_max/Q against height Z/L: DEM rows (dots) and the "
+                "fitted relation (4.5) (line), from which K is calibrated (paper figure 8a).",
+    "W_profiles.png": "Vertical velocity profiles W(X) at several heights: DEM (dots) against the "
+                      "kinematic model (2.8) with the fitted K (paper figure 8b).",
+    "J_profiles.png": "Horizontal current profiles J(X)/Q with the locus of the maximum X_max, "
+                      "theory dashed, DEM circles (paper figure 8c).",
+    "streamlines.png": "Streamlines at equal increments of Q/8: composite model (4.6) (top) beside "
+                       "the DEM streamfunction by two-way integration (bottom), at successive descent "
+                       "windows (paper figure 11).",
+    "layer_speed.png": "Speed of the avalanching layer with the deep flow subtracted, model u (top) and "
+                       "DEM |V - V0| (bottom), in the frame descending with the surface (paper figure 12).",
+    "q_k.png": "Depth-integrated discharge q(x) and kinetic energy k(x) of the layer at successive "
+               "windows, DEM dots and model lines (paper figure 13).",
+    "depth_surface.png": "Layer depth h(x) and the free surface relative to the mean height H, "
+                         "DEM dots and model lines.",
+}
+
+
+def write_index(out_dir, fit, figs):
+    av = fit.get("avalanche", {})
+    rows = [
+        ("Q from velocities (mm^2/s)", f"{fit['Q_velocities'] * 1e6:.1f}"),
+        ("Q from the meter (mm^2/s)", f"{fit['Q_meter'] * 1e6:.1f}"),
+        ("ratio velocities / meter", f"{fit['Q_ratio']:.3f}"),
+        ("K from J_max(Z), (4.5) (mm)", f"{fit['K'] * 1e3:.3f} +- {fit['K_stderr'] * 1e3:.3f}"),
+        ("K from W(X) profiles (mm)", f"{fit['K_profiles'] * 1e3:.3f} +- {fit['K_profiles_stderr'] * 1e3:.3f}"),
+        ("lambda = K/B", f"{fit['lambda']:.3f} (paper: 0.26)"),
+        ("measured surface angle (deg)", f"{fit['surface_angle_deg']:.1f}"),
+        ("bulk solid fraction c0", f"{fit['c0']:.3f}"),
+        ("NRMS W, J", f"{fit['nrms']['W']:.3f}, {fit['nrms']['J']:.3f}"),
+    ]
+    if av.get("status") == "ok":
+        rows += [
+            ("mu_w", f"{av['mu_w']:.4f} ({av['mu_w_source']})"),
+            ("mu0", f"{av['mu0']:.4f} ({av['mu0_source']})"),
+            ("chi", f"{av['chi']:.3g} ({av['chi_source']})"),
+            ("Q^ (2.35), I_max (3.3)", f"{av['Qhat']:.3f}, {av['I_max']:.3f}"),
+            ("NRMS q, k", f"{av['nrms_q']:.3f}, {av['nrms_k']:.3f}"),
+        ]
+    else:
+        rows.append(("avalanche comparison", html.escape(av.get("status", "not run"))))
+    table = "\n".join(f"<tr><th>{html.escape(a)}</th><td>{b}</td></tr>" for a, b in rows)
+    body = "\n".join(f'<figure><img src="{f}" alt="{f}"><figcaption>{html.escape(CAPTIONS[f])}'
+                     f"</figcaption></figure>" for f in figs)
+    page = f"""<!doctype html><html><head><meta charset="utf-8">
+<title>{html.escape(fit['case'])}: model vs DEM</title>
+<style>body{{font-family:sans-serif;max-width:1100px;margin:auto}} th{{text-align:left;padding-right:1em}}
+figure{{margin:1.5em 0}} img{{max-width:100%}} figcaption{{color:#333;font-size:90%}}</style></head><body>
+<h1>Case {html.escape(fit['case'])}: kinematic-dynamic model against DEM</h1>
+<p>L = {fit['L'] * 1e3:.1f} mm, B = {fit['B'] * 1e3:.1f} mm, D = {fit['D'] * 1e3:.2f} mm,
+orifice b = {fit['b'] * 1e3:.1f} mm ({fit['geometry']}). Numbers also in <a href="summary.json">summary.json</a>.</p>
+<table>{table}</table>
+{body}
+</body></html>
+"""
+    tmp = out_dir / "index.html.tmp"
+    tmp.write_text(page)
+    os.replace(tmp, out_dir / "index.html")
+
+
+def report(run_dir):
+    run_dir = Path(run_dir)
+    case, F = load_run(run_dir)
+    fit = json.loads((run_dir / "fit.json").read_text())
+    out = run_dir / "report.tmp"
+    shutil.rmtree(out, ignore_errors=True)
+    out.mkdir(parents=True)
+    L, K, Q = fit["L"], fit["K"], fit["Q_velocities"]
+    av = fit.get("avalanche", {})
+    figs = ["jmax.png", "W_profiles.png", "J_profiles.png"]
+    fig_jmax(fit, L, K, out / "jmax.png")
+    fig_profiles(F, fit, L, K, Q, out / "W_profiles.png", out / "J_profiles.png")
+    if fit["geometry"] == "side" and any("k" in w for w in windows(F)):
+        fig_streamlines(F, fit, av, out / "streamlines.png")
+        fig_layer_speed(F, fit, av, out / "layer_speed.png")
+        fig_qk(F, fit, av, out / "q_k.png")
+        fig_depth(F, fit, av, out / "depth_surface.png")
+        figs += ["streamlines.png", "layer_speed.png", "q_k.png", "depth_surface.png"]
+    summary = {k: v for k, v in fit.items() if not isinstance(v, list)}
+    atomic_json(out / "summary.json", summary)
+    write_index(out, fit, figs)
+    final = run_dir / "report"
+    old = run_dir / "report.old"
+    if final.exists():
+        shutil.rmtree(old, ignore_errors=True)
+        final.rename(old)
+    out.rename(final)
+    shutil.rmtree(old, ignore_errors=True)
+    print(f"report: {final / 'index.html'}")
+
+
+if __name__ == "__main__":
+    if len(sys.argv) != 2:
+        raise SystemExit("usage: python scripts/report.py runs/<case>")
+    report(sys.argv[1])

@@ -1,0 +1,60 @@
+"""Shared loading of a run directory's fields.h5 and case.json for the fit and report
+scripts (thin layer; no physics)."""
+from __future__ import annotations
+
+import json
+import os
+import sys
+from pathlib import Path
+
+import h5py
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+
+
+def load_fields(path) -> dict:
+    """fields.h5 as nested dicts of numpy arrays, attributes under 'attrs'."""
+    def grp(g):
+        out = {k: (grp(v) if isinstance(v, h5py.Group) else v[()]) for k, v in g.items()}
+        out["attrs"] = {k: (v.decode() if isinstance(v, bytes) else v) for k, v in g.attrs.items()}
+        return out
+    with h5py.File(path, "r") as f:
+        return grp(f)
+
+
+def load_run(run_dir) -> tuple[dict, dict]:
+    run_dir = Path(run_dir)
+    case = json.loads((run_dir / "case.json").read_text())
+    return case, load_fields(run_dir / "fields.h5")
+
+
+def atomic_json(path, obj):
+    path = Path(path)
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(obj, indent=2, sort_keys=True, default=_jsonable))
+    os.replace(tmp, path)
+
+
+def _jsonable(o):
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, (np.floating, np.integer)):
+        return o.item()
+    raise TypeError(type(o))
+
+
+def windows(fields) -> list[dict]:
+    s = fields.get("surface", {})
+    return [s[k] for k in sorted(s) if k.startswith("window_")]
+
+
+def nrms(model, data):
+    """Normalised RMS difference sqrt(mean((m - d)^2)) / sqrt(mean(d^2)) over finite pairs."""
+    m, d = np.asarray(model, float), np.asarray(data, float)
+    ok = np.isfinite(m) & np.isfinite(d)
+    if ok.sum() == 0 or not np.any(d[ok]):
+        return float("nan")
+    return float(np.sqrt(np.mean((m[ok] - d[ok]) ** 2)) / np.sqrt(np.mean(d[ok] ** 2)))

@@ -1,0 +1,77 @@
+"""Synthetic silo dumps with a known flow field, written in LIGGGHTS's own formats.
+
+Grains sit at random positions below a flat free surface that descends at Hdot = -Q/L;
+each grain carries the kinematic model's velocity (Nedderman-Tuzun with a chosen K) at its
+position; the count falls from frame to frame as the silo drains. The writers follow the
+dump layouts independently of the harness's readers.
+"""
+import struct
+
+import numpy as np
+
+from model.kinematic import DeepFlow
+
+COLUMNS = ("id", "type", "x", "y", "z", "vx", "vy", "vz", "radius")
+
+
+def make_frames(rng, L=0.03, B=0.005, D=0.001, K=1.5e-3, Q=5e-4, H0=0.09, zf=-0.003,
+                n_frames=30, frame_dt=0.1, c=0.58, steps_per_frame=1000):
+    flow = DeepFlow(L, K, Q)
+    r = 0.5 * D
+    v = 4 / 3 * np.pi * r ** 3
+    frames = []
+    n0 = None
+    for i in range(n_frames):
+        t = i * frame_dt
+        H = H0 - Q / L * t
+        n = int(c * L * B * (H - zf) / v)
+        n0 = n0 or n
+        x = rng.uniform(-L, 0, n)
+        y = rng.uniform(r, B - r, n)
+        z = rng.uniform(zf, H, n)
+        zeval = np.maximum(z, 0.5 * D)
+        vx = flow.U(x, zeval)
+        vz = flow.W(x, zeval)
+        ids = np.arange(n0 - n + 1, n0 + 1)    # the lowest ids have left
+        data = np.column_stack([ids, np.ones(n), x, y, z, vx, np.zeros(n), vz, np.full(n, r)])
+        frames.append((i * steps_per_frame, data))
+    return frames
+
+
+BOX = ((-0.04, 0.01), (-1e-4, 0.0051), (-0.01, 0.12))
+
+
+def write_text(path, frames, columns=COLUMNS, box=BOX):
+    with open(path, "w") as f:
+        for step, data in frames:
+            f.write(f"ITEM: TIMESTEP\n{step}\nITEM: NUMBER OF ATOMS\n{len(data)}\n")
+            f.write("ITEM: BOX BOUNDS ff ff ff\n")
+            for lo, hi in box:
+                f.write(f"{lo:.16e} {hi:.16e}\n")
+            f.write("ITEM: ATOMS " + " ".join(columns) + " \n")
+            for row in data:
+                f.write(" ".join(repr(float(v)) if j > 1 else str(int(v)) for j, v in enumerate(row)) + " \n")
+
+
+def write_binary(path, frames, box=BOX, chunks=2):
+    with open(path, "wb") as f:
+        for step, data in frames:
+            n, ncol = data.shape
+            f.write(struct.pack("<qqi", step, n, 0))
+            f.write(struct.pack("<6i", 1, 1, 1, 1, 1, 1))
+            f.write(struct.pack("<6d", *[b for pair in box for b in pair]))
+            f.write(struct.pack("<ii", ncol, chunks))
+            for part in np.array_split(data, chunks):
+                f.write(struct.pack("<i", part.size))
+                f.write(np.ascontiguousarray(part, "<f8").tobytes())
+
+
+def case_info(L=0.03, B=0.005, D=0.001, zf=-0.003, dt=1e-4, transient=0.0):
+    """A case.json-like dict matching make_frames (time step such that a frame is 0.1 s)."""
+    return {"params": {"case": {"name": "synthetic"},
+                       "geometry": {"width": L, "gap": B, "orifice_height": -zf, "orifice": "side",
+                                    "orifice_opening": 0.008},
+                       "grains": {"diameter": D, "density": 2450.0},
+                       "contact": {"wall_friction": 0.2327},
+                       "drain": {"transient_widths": transient}},
+            "derived": {"timestep": dt}, "toml": ""}

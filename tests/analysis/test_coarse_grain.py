@@ -1,0 +1,115 @@
+"""Coarse-graining: conservation, additivity, a known flow field recovered, bad input."""
+import h5py
+import numpy as np
+import pytest
+
+from analysis import coarse_grain as cg
+from analysis.grid import Accumulator, Grid
+from model import calibrate, kinematic
+
+from .synthetic import case_info, make_frames, write_binary, write_text
+
+
+@pytest.mark.parametrize("kernel", ["bins", "gaussian"])
+def test_volume_conservation(rng, kernel):
+    # bins put each grain's whole volume in one cell (exact); the Gaussian reflects at the
+    # side walls and drops only what lies beyond 3 widths of the open Z ends (grains here
+    # are >= 5 D inside), the rest to within the erf truncation constant (< 1e-8)
+    g = Grid.regular(-0.03, 0.0, 0.0, 0.06, 0.001, 0.001, 0.005)
+    n = 4000
+    x = rng.uniform(-0.03, 0.0, n)
+    z = rng.uniform(0.005, 0.055, n)
+    vol = rng.uniform(4e-10, 7e-10, n)
+    a = Accumulator(g, kernel, 5e-4)
+    a.add(x, z, rng.normal(size=n), rng.normal(size=n), vol)
+    assert a.total_volume() == pytest.approx(vol.sum(), rel=1e-12 if kernel == "bins" else 1e-8)
+
+
+@pytest.mark.parametrize("kernel", ["bins", "gaussian"])
+def test_subset_additivity(rng, kernel):
+    g = Grid.regular(-0.03, 0.0, 0.0, 0.04, 0.001, 0.001, 0.005)
+    n = 3000
+    x, z = rng.uniform(-0.03, 0, n), rng.uniform(0, 0.04, n)
+    u, w, vol = rng.normal(size=n), rng.normal(size=n), np.full(n, 5e-10)
+    whole, a, b = (Accumulator(g, kernel, 5e-4) for _ in range(3))
+    whole.add(x, z, u, w, vol)
+    m = rng.random(n) < 0.4
+    a.add(x[m], z[m], u[m], w[m], vol[m])
+    b.add(x[~m], z[~m], u[~m], w[~m], vol[~m])
+    for k in ("vol", "vol_u", "vol_w", "count"):
+        assert np.allclose(a.sums[k] + b.sums[k], whole.sums[k], rtol=1e-12, atol=1e-25)
+
+
+def test_uniform_packing_solid_fraction(rng):
+    # grains uniformly at solid fraction c: bins give c within counting noise, relative
+    # standard deviation 1/sqrt(grains per cell over all frames); 5 sigma bounds the
+    # largest of the 100 cells
+    g = Grid.regular(-0.03, 0.0, 0.0, 0.03, 0.003, 0.003, 0.005)
+    a = Accumulator(g, "bins")
+    v = 4 / 3 * np.pi * 0.0005 ** 3
+    c = 0.6
+    n = int(c * 0.03 * 0.03 * 0.005 / v)
+    for _ in range(10):
+        a.add(rng.uniform(-0.03, 0, n), rng.uniform(0, 0.03, n), np.zeros(n), np.zeros(n), np.full(n, v))
+    F = a.fields()
+    sigma = 1 / np.sqrt(F["count"].mean())
+    assert np.abs(F["phi"] - c).max() < 5 * sigma * c
+    assert F["phi"].mean() == pytest.approx(c, rel=5 * sigma / 10)
+
+
+@pytest.mark.parametrize("fmt", ["bin", "txt"])
+def test_known_flow_recovered(tmp_path, rng, fmt):
+    L, B, K, Q = 0.03, 0.005, 1.5e-3, 5e-4
+    frames = make_frames(rng, L=L, B=B, K=K, Q=Q, n_frames=40)
+    if fmt == "bin":
+        for s, d in frames:
+            write_binary(tmp_path / f"dump.{s}.bin", [(s, d)])
+        pattern = str(tmp_path / "dump.*.bin")
+    else:
+        write_text(tmp_path / "dump.all.txt", frames)
+        pattern = str(tmp_path / "dump.all.txt")
+    res = cg.coarse_grain(case_info(L, B), pattern, tmp_path / "f.h5", quiet=True, deep_margin=0.01)
+    deep = res["deep"]
+    Z, X = deep["Z"], deep["X"]
+    flow = kinematic.DeepFlow(L, K, Q)
+    rows = (Z > 0.01) & np.isfinite(deep["W"]).all(axis=1)
+    assert rows.sum() >= 10
+    XX, ZZ = np.meshgrid(X, Z[rows])
+    # the kernel averages W over ~1 D: near the sink that smoothing is the error; above
+    # Z = 10 D it is below 3 % of the mean descent rate Q/L
+    err = np.abs(deep["W"][rows] - flow.W(XX, ZZ)).max() / (Q / L)
+    assert err < 0.05
+    # discharge from velocities: grains carry exact model velocities, so -L <W> = Q to
+    # the smoothing error of the rows used (< 1 %)
+    assert res["attrs"]["Q"] == pytest.approx(Q, rel=0.01)
+    ok = rows & (deep["Jmax"] / res["attrs"]["Q"] > 0.02) & (deep["Jmax"] / res["attrs"]["Q"] < 0.98)
+    Kf, se = calibrate.fit_kinematic_constant(Z[ok], deep["Jmax"][ok] / res["attrs"]["Q"], L)
+    assert Kf == pytest.approx(K, rel=0.03)   # the issue's target for synthetic data
+    with h5py.File(tmp_path / "f.h5") as f:
+        assert f["deep/W"].shape == (len(Z), len(X))
+        assert f["deep/W"].attrs["units"] == "m/s"
+        assert f.attrs["kernel"] == "gaussian" and f.attrs["L"] == L
+        assert "window_00" in f["surface"]
+        # the descent rate is fitted from the measured H(t)
+        assert f.attrs["Hdot"] == pytest.approx(-Q / L, rel=0.02)
+
+
+def test_bad_input(tmp_path, rng):
+    frames = make_frames(rng, n_frames=5)
+    with pytest.raises(cg.dmp.DumpError, match="no file matches"):
+        cg.coarse_grain(case_info(), str(tmp_path / "none*.bin"), tmp_path / "o.h5", quiet=True)
+    # NaN in a velocity
+    bad = [(s, d.copy()) for s, d in frames]
+    bad[3][1][10, 7] = np.nan
+    write_binary(tmp_path / "nan.bin", bad)
+    with pytest.raises(ValueError, match="NaN"):
+        cg.coarse_grain(case_info(), str(tmp_path / "nan.bin"), tmp_path / "o.h5", quiet=True)
+    # grains outside the silo / a case that does not match the dumps
+    write_binary(tmp_path / "ok.bin", frames)
+    with pytest.raises(ValueError, match="do not match case"):
+        cg.coarse_grain(case_info(B=0.002), str(tmp_path / "ok.bin"), tmp_path / "o.h5", quiet=True)
+    with pytest.raises(ValueError, match="do not match case"):
+        cg.coarse_grain(case_info(L=0.01), str(tmp_path / "ok.bin"), tmp_path / "o.h5", quiet=True)
+    with pytest.raises(ValueError, match="kernel = 'tophat'"):
+        cg.coarse_grain(case_info(), str(tmp_path / "ok.bin"), tmp_path / "o.h5", kernel="tophat")
+    assert not (tmp_path / "o.h5").exists()   # nothing written that looks complete
