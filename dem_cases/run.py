@@ -51,6 +51,9 @@ def liggghts_command(np_: int, deck: str, variables: dict, log: str) -> list[str
     args = [exe, "-in", deck, "-log", log]
     for k, v in variables.items():
         args += ["-var", k, str(v)]
+    launcher = os.environ.get("SILO_MPIRUN")
+    if launcher:   # e.g. "srun -n {np}" on a cluster
+        return launcher.format(np=np_).split() + args
     if np_ == 1:
         return args
     mpirun = ["mpirun", "--bind-to", "none", "-np", str(np_)]
@@ -174,6 +177,7 @@ class Runner:
             rows = [list(r) for r in prev if r[0] <= s0]
         self._rows = rows
         self._fill = fill
+        self._n_stop = n_stop
         t0 = time.time()
         out = self._liggghts({"stage": 2, "restart_file": str(start.relative_to(self.dir)),
                               "end_step": end_step, "n_stop": n_stop},
@@ -252,6 +256,10 @@ class Runner:
                 if now - last > 5.0:
                     last = now
                     done = (step - first_step) / max(total_steps - first_step, 1)
+                    if stage == "drain" and self._n_stop > 0:
+                        # stopping at a final height: progress is the share of grains gone
+                        n0 = self._rows[0][2] if self._rows else self._fill["atoms"]
+                        done = (n0 - row[2]) / max(n0 - self._n_stop, 1)
                     rate = (now - t0) / max(done, 1e-9)
                     extra = ""
                     if stage == "drain":
@@ -259,7 +267,8 @@ class Runner:
                         eta = f", ETA {_fmt_time(rate - (now - t0))}" if done > 0.02 else ""
                     else:
                         eta = ""
-                    self.say(f"[{stage}] step {int(step)}/{int(total_steps)} ({100 * done:.0f} %), "
+                    of = "" if stage == "drain" and self._n_stop > 0 else f"/{int(total_steps)}"
+                    self.say(f"[{stage}] step {int(step)}{of} ({100 * done:.0f} %), "
                              f"t = {step * dt:.3f} s{extra}, wall {_fmt_time(now - t0)}{eta}")
             proc.wait()
         except BaseException:

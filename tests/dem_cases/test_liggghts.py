@@ -1,0 +1,117 @@
+"""Real LIGGGHTS runs of the ci-tiny case: the deck runs, the physics checks hold, the
+meter agrees with the grain count, a killed run resumes without losing or duplicating a
+frame, and the whole pipeline (coarse-graining, fit, report) runs on the result."""
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from dem_cases.case import load_case
+from dem_cases.render import render
+from dem_cases.run import Runner, step_of
+
+ROOT = Path(__file__).resolve().parents[2]
+CASE = ROOT / "dem_cases" / "cases" / "ci-tiny.toml"
+pytestmark = [pytest.mark.dem, pytest.mark.skipif(shutil.which("liggghts") is None,
+                                                  reason="liggghts not installed (make deps)")]
+
+
+@pytest.fixture(scope="module")
+def tiny_run(tmp_path_factory):
+    d = tmp_path_factory.mktemp("ci-tiny")
+    render(load_case(CASE), d)
+    Runner(d, np_=2, quiet=True).run()
+    return d
+
+
+def test_run_completes_with_physics_checks(tiny_run):
+    d = tiny_run
+    assert (d / "dumps.done").is_file()
+    fill = json.loads((d / "fill.json").read_text())
+    # settled bed of slightly polydisperse spheres between smooth walls 4 D apart
+    assert 0.55 <= fill["solid_fraction"] <= 0.64
+    assert fill["max_overlap_over_D"] < 0.01
+    out = np.loadtxt(d / "outflow.txt")
+    t, m = out[:, 0], out[:, 2]
+    # steady outflow after the transient: metered mass linear in time, R^2 >= 0.99 over
+    # the second half of the drain
+    sel = t >= t[0] + 0.5 * (t[-1] - t[0])
+    coef = np.polyfit(t[sel], m[sel], 1)
+    res = m[sel] - np.polyval(coef, t[sel])
+    r2 = 1 - res.var() / m[sel].var()
+    assert r2 >= 0.99
+    assert coef[0] > 0
+
+
+def test_grains_leave_only_through_orifice(tiny_run):
+    d = tiny_run
+    fill = json.loads((d / "fill.json").read_text())
+    th = np.loadtxt(d / "thermo.txt")
+    atoms, counted = th[:, 2], th[:, 6] + th[:, 8]
+    # every grain missing from the silo was counted by the meter; counted grains are
+    # deleted at the next re-neighbouring, so at most a few are counted but still present
+    missing = fill["atoms"] - atoms
+    assert (missing <= counted).all()
+    assert (counted - missing).max() <= 20
+    assert counted[-1] > 0.2 * fill["atoms"]
+    # and the last frame has no grain outside the silo box beyond the meter plane
+    import analysis.dumps as dm
+    last = list(dm.read_frames(sorted((d / "dumps").glob("dump.*.bin"), key=step_of)[-1:]))[-1]
+    assert (last["x"] <= 0.0015 + 1e-9).all()
+    assert (last["y"] >= -1e-4).all() and (last["y"] <= 0.004 + 1e-4).all()
+
+
+def test_resume_after_kill(tiny_run, tmp_path):
+    d = tmp_path / "killed"
+    render(load_case(CASE), d)
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    p = subprocess.Popen([sys.executable, "-m", "dem_cases.run", str(d), "--np", "2"], cwd=ROOT,
+                         env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                         start_new_session=True)
+    deadline = time.time() + 300
+    while time.time() < deadline:
+        if len(list((d / "restart").glob("drain.*.restart"))) >= 2:
+            break
+        time.sleep(0.2)
+    os.killpg(p.pid, signal.SIGKILL)
+    p.wait()
+    assert not (d / "dumps.done").exists()   # an interrupted run never looks complete
+    Runner(d, np_=2, quiet=True).run()
+    assert (d / "dumps.done").is_file()
+    info = json.loads((d / "run.json").read_text())
+    assert info["resumed_from"] is not None
+    ref = sorted(p.name for p in (tiny_run / "dumps").glob("dump.*.bin"))
+    got = sorted(p.name for p in (d / "dumps").glob("dump.*.bin"))
+    assert got == ref                           # no frame lost, none duplicated
+    s0 = info["resumed_from"]
+    for name in ref:
+        a = (tiny_run / "dumps" / name).read_bytes()
+        b = (d / "dumps" / name).read_bytes()
+        if int(name.split(".")[1]) <= s0:
+            assert a == b                       # frames before the restart: identical
+    th = np.loadtxt(d / "thermo.txt")
+    assert (np.diff(th[:, 0]) > 0).all()       # thermo history without repeats
+
+
+def test_pipeline_on_ci_tiny(tiny_run):
+    """Coarse-grain, fit and report the real run, as `make report` does."""
+    d = tiny_run
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    subprocess.run([sys.executable, "-m", "analysis.coarse_grain", "--case", str(d / "case.json"),
+                    "--dumps", str(d / "dumps" / "dump.*.bin"), "--outflow", str(d / "outflow.txt"),
+                    "-o", str(d / "fields.h5")], check=True, cwd=ROOT, env=env)
+    subprocess.run([sys.executable, "scripts/fit.py", str(d)], check=True, cwd=ROOT, env=env)
+    subprocess.run([sys.executable, "scripts/report.py", str(d)], check=True, cwd=ROOT, env=env)
+    fit = json.loads((d / "fit.json").read_text())
+    # the two discharges (velocities, meter) agree as the paper's PTV and scale did (<= 20 %)
+    assert 0.8 < fit["Q_ratio"] < 1.2
+    assert fit["K"] > 0 and fit["K_stderr"] < 0.2 * fit["K"]
+    for f in ("index.html", "summary.json", "jmax.png", "W_profiles.png", "J_profiles.png"):
+        assert (d / "report" / f).is_file()
