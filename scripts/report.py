@@ -109,14 +109,14 @@ def fig_streamlines(F, fit, av, out):
         keep = Z > 0
         ax = axes[1, j]
         ax.contour(Xg / L, Z[keep] / L, np.where(np.nan_to_num(w["phi"]) > 0.25 * fit["c0"], psi, np.nan)[keep],
-                   levels=levels, colors="k", linewidths=0.8)
+                   levels=levels, colors="k", linewidths=0.8, linestyles="solid")
         ax.set_title(f"DEM, H = {H * 1e3:.0f} mm", fontsize=8)
         ax = axes[0, j]
         if m is not None and H > 0.5 * L * math.tan(m.alpha):
             XX, ZZ = np.meshgrid(np.linspace(-L, 0, 120), np.linspace(1e-4, Z.max(), 120))
             sol = m.solve(H)
             ax.contour(XX / L, ZZ / L, m.streamfunction(XX, ZZ, H, sol), levels=levels,
-                       colors="b", linewidths=0.8)
+                       colors="b", linewidths=0.8, linestyles="solid")
         ax.set_title(f"model (4.6), H = {H * 1e3:.0f} mm", fontsize=8)
         for a in axes[:, j]:
             a.set_aspect("equal")

@@ -1,0 +1,201 @@
+"""Campaign report over several runs: reports/campaign/ (figures, table, summary.json)
+
+    python scripts/campaign.py runs/<case> [runs/<case> ...] -o reports/campaign
+
+- K against B with the fitted lambda (paper figure 9) and K against D at fixed B;
+- J_max and X_max against H^ = H B / L^2 for all runs over the theory curve with the
+  fitted lambda and with the paper's lambda = 0.26 (figure 10);
+- outflow rate against (b - k D)^(3/2) (Beverloo-type law for a side orifice), k fitted;
+- a table of all runs in the form of Table 1, with the paper's runs beside.
+"""
+from __future__ import annotations
+
+import argparse
+import html
+import json
+import math
+import os
+import shutil
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+from scipy.optimize import curve_fit  # noqa: E402
+
+from silo_io import atomic_json  # noqa: E402
+
+from model import kinematic  # noqa: E402
+
+PAPER_LAMBDA = 0.26   # section 4.1, figure 9
+# Table 1 of the reference paper: run, B (mm), D (mm), b (mm), mdot (g/s), Q (mm^2/s), Q^, I_max
+PAPER_TABLE1 = [
+    (1, 3.5, 0.5, 11, 4.7, 780, 0.44, 0.23), (2, 3.5, 0.5, 8, 3.1, 460, 0.26, 0.20),
+    (3, 3.5, 0.5, 9, 3.8, 680, 0.38, 0.22), (4, 5, 0.5, 7, 3.7, 395, 0.23, 0.15),
+    (5, 5, 0.5, 9, 6.0, 660, 0.39, 0.17), (6, 5, 0.5, 11, 8.2, 900, 0.52, 0.18),
+    (7, 7, 0.5, 8, 8.3, 720, 0.44, 0.14), (8, 7, 0.5, 10, 11.6, 1000, 0.61, 0.15),
+    (9, 7, 0.5, 6, 5.1, 420, 0.26, 0.12), (10, 5, 0.76, 7, 3.0, 300, 0.13, 0.15),
+    (11, 5, 0.76, 11, 6.7, 840, 0.36, 0.20), (12, 5, 0.76, 9, 4.8, 600, 0.26, 0.19),
+    (13, 7, 0.76, 6, 3.9, 360, 0.16, 0.13), (14, 7, 0.76, 8, 5.5, 480, 0.21, 0.14),
+    (15, 7, 0.76, 10, 8.9, 840, 0.37, 0.16),
+]
+
+
+def save(fig, path):
+    tmp = path.with_name(path.stem + ".tmp.png")
+    fig.savefig(tmp, bbox_inches="tight", dpi=110)
+    plt.close(fig)
+    os.replace(tmp, path)
+
+
+def beverloo(b_minus, C, k, D):
+    return C * np.sqrt(9.81) * np.clip(b_minus - k * D, 0, None) ** 1.5
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("runs", nargs="+")
+    ap.add_argument("-o", "--out", default="reports/campaign")
+    a = ap.parse_args(argv)
+    fits = [json.loads((Path(r) / "fit.json").read_text()) for r in a.runs]
+    out = Path(a.out)
+    tmp = out.with_name(out.name + ".tmp")
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir(parents=True)
+    B = np.array([f["B"] for f in fits])
+    D = np.array([f["D"] for f in fits])
+    K = np.array([f["K"] for f in fits])
+    Kse = np.array([f["K_stderr"] for f in fits])
+    # lambda by weighted least squares through the origin: K = lambda B
+    w = 1 / np.maximum(Kse, 1e-12) ** 2
+    lam = float(np.sum(w * B * K) / np.sum(w * B * B))
+    lam_se = float(np.sqrt(1 / np.sum(w * B * B)))
+    summary = {"runs": [f["case"] for f in fits], "lambda": lam, "lambda_stderr": lam_se,
+               "paper_lambda": PAPER_LAMBDA}
+    figs = []
+    # figure 9: K against B; and K against D at fixed B
+    fig, axes = plt.subplots(1, 2, figsize=(8, 3.4))
+    axes[0].errorbar(B * 1e3, K * 1e3, yerr=Kse * 1e3, fmt="ko", ms=4, label="DEM runs")
+    bb = np.linspace(0, B.max() * 1.1, 10)
+    axes[0].plot(bb * 1e3, lam * bb * 1e3, "b-", label=f"K = {lam:.3f} B (fit)")
+    axes[0].plot(bb * 1e3, PAPER_LAMBDA * bb * 1e3, "b--", lw=0.8, label="K = 0.26 B (paper)")
+    axes[0].set_xlabel("gap B (mm)")
+    axes[0].set_ylabel("kinematic constant K (mm)")
+    axes[0].set_title("K against B (fig. 9)")
+    axes[0].legend(fontsize=7)
+    for Bv in np.unique(B):
+        sel = B == Bv
+        if len(np.unique(D[sel])) > 1:
+            axes[1].errorbar(D[sel] * 1e3, K[sel] * 1e3, yerr=Kse[sel] * 1e3, fmt="o-", ms=4,
+                             label=f"B = {Bv * 1e3:.1f} mm")
+    axes[1].set_xlabel("grain diameter D (mm)")
+    axes[1].set_ylabel("K (mm)")
+    axes[1].set_title("K against D at fixed B")
+    if axes[1].lines:
+        axes[1].legend(fontsize=7)
+    else:
+        axes[1].text(0.5, 0.5, "no pair of runs with one B and two D", ha="center",
+                     transform=axes[1].transAxes)
+    save(fig, tmp / "K_vs_B_D.png")
+    figs.append(("K_vs_B_D.png", "Kinematic constant K fitted per run against the gap B, with "
+                 "K = lambda B (paper figure 9), and against the grain size D at fixed B."))
+    # figure 10: collapse with H^
+    fig, axes = plt.subplots(1, 2, figsize=(8, 3.4))
+    for f in fits:
+        Hh = np.array(f["Z_data"]) * f["B"] / f["L"] ** 2
+        axes[0].plot(Hh, f["Jmax_data"], "o", ms=2.5, label=f["case"])
+        axes[1].plot(Hh, f["Xmax_data"], "o", ms=2.5)
+    hh = np.linspace(1e-3, max(np.max(np.array(f["Z_data"]) * f["B"] / f["L"] ** 2) for f in fits) * 1.05, 200)
+    for lm, st, lab in ((lam, "b-", f"theory, lambda = {lam:.3f}"), (PAPER_LAMBDA, "b--", "theory, lambda = 0.26")):
+        j, x = kinematic.max_current(lm * hh)
+        axes[0].plot(hh, j, st, lw=1, label=lab)
+        axes[1].plot(hh, x, st, lw=1)
+    axes[0].set_xlabel(r"$\hat H = H B / L^2$")
+    axes[0].set_ylabel(r"$J_{max}/Q$")
+    axes[1].set_xlabel(r"$\hat H = H B / L^2$")
+    axes[1].set_ylabel(r"$X_{max}/L$")
+    axes[0].set_title("Maximum current (fig. 10a)")
+    axes[1].set_title("Its location (fig. 10b)")
+    axes[0].legend(fontsize=6)
+    save(fig, tmp / "collapse.png")
+    figs.append(("collapse.png", "J_max/Q and X_max/L of all runs against H^ = H B / L^2, over the "
+                 "theory with the fitted lambda and with the paper's 0.26 (paper figure 10)."))
+    # Beverloo-type law over the side-orifice runs
+    side = [f for f in fits if f["geometry"] == "side"]
+    bvals = np.array([f["b"] for f in side])
+    Dv = np.array([f["D"] for f in side])
+    Qm = np.array([f["Q_meter"] for f in side])
+    if len(side) >= 3 and np.isfinite(Qm).all():
+        def law(X, C, k):
+            return beverloo(X[0], C, k, X[1])
+        try:
+            (C, k), cov = curve_fit(law, np.vstack([bvals, Dv]), Qm, p0=(0.4, 2.0), maxfev=20000)
+            summary.update(beverloo_C=float(C), beverloo_k=float(k),
+                           beverloo_k_stderr=float(np.sqrt(cov[1, 1])) if np.isfinite(cov[1, 1]) else None)
+        except RuntimeError:
+            C = k = float("nan")
+        fig, ax = plt.subplots(figsize=(4.2, 3.4))
+        xx = np.clip(bvals - k * Dv, 0, None) ** 1.5 if np.isfinite(k) else bvals ** 1.5
+        ax.plot(xx * 1e6, Qm * 1e6, "ko", label="DEM (meter)")
+        if np.isfinite(k):
+            s = np.linspace(0, xx.max() * 1.1, 10)
+            ax.plot(s * 1e6, C * np.sqrt(9.81) * s * 1e6, "b-", label=f"C = {C:.3f}, k = {k:.2f}")
+        ax.set_xlabel(r"$(b - kD)^{3/2}$ (mm$^{3/2}$ x 1e-3)")
+        ax.set_ylabel(r"$Q$ (mm$^2$/s)")
+        ax.set_title("Outflow against the Beverloo-type law")
+        ax.legend(fontsize=7)
+        save(fig, tmp / "beverloo.png")
+        figs.append(("beverloo.png", "Metered outflow per unit gap against (b - k D)^(3/2) with C and "
+                     "k fitted: a Beverloo-type law for the side orifice."))
+    # table
+    rows = []
+    for f in fits:
+        av = f.get("avalanche", {})
+        rows.append({"case": f["case"], "B_mm": f["B"] * 1e3, "D_mm": f["D"] * 1e3, "b_mm": f["b"] * 1e3,
+                     "mdot_g_s": f["Q_meter"] * f["c0"] * f["B"] * 2450 * 1e3,
+                     "Q_mm2_s": f["Q_velocities"] * 1e6, "Q_meter_mm2_s": f["Q_meter"] * 1e6,
+                     "Qhat": av.get("Qhat"), "I_max": av.get("I_max"), "K_mm": f["K"] * 1e3,
+                     "lambda": f["lambda"], "surface_angle_deg": f["surface_angle_deg"]})
+    summary["table"] = rows
+    def cell(v, fmt):
+        return "-" if v is None or (isinstance(v, float) and not math.isfinite(v)) else format(v, fmt)
+    head = ("run", "B (mm)", "D (mm)", "b (mm)", "mdot (g/s)", "Q (mm^2/s)", "Q meter", "Q^", "I_max",
+            "K (mm)", "lambda", "angle (deg)")
+    trs = "\n".join("<tr>" + "".join(f"<td>{x}</td>" for x in (
+        html.escape(r["case"]), cell(r["B_mm"], ".1f"), cell(r["D_mm"], ".2f"), cell(r["b_mm"], ".1f"),
+        cell(r["mdot_g_s"], ".2f"), cell(r["Q_mm2_s"], ".0f"), cell(r["Q_meter_mm2_s"], ".0f"),
+        cell(r["Qhat"], ".2f"), cell(r["I_max"], ".3f"), cell(r["K_mm"], ".3f"), cell(r["lambda"], ".3f"),
+        cell(r["surface_angle_deg"], ".1f"))) + "</tr>" for r in rows)
+    ptrs = "\n".join("<tr>" + "".join(f"<td>{x}</td>" for x in (f"paper {r[0]}", r[1], r[2], r[3], r[4], r[5],
+                                                                "-", r[6], r[7], "-", "-", "-")) + "</tr>"
+                     for r in PAPER_TABLE1)
+    th = "".join(f"<th>{h}</th>" for h in head)
+    body = "\n".join(f'<figure><img src="{n}"><figcaption>{html.escape(c)}</figcaption></figure>'
+                     for n, c in figs)
+    page = f"""<!doctype html><html><head><meta charset="utf-8"><title>Campaign</title>
+<style>body{{font-family:sans-serif;max-width:1100px;margin:auto}} td,th{{padding:2px 8px;text-align:right}}
+img{{max-width:100%}}</style></head><body>
+<h1>Campaign: {len(fits)} DEM runs against the kinematic model</h1>
+<p>Fitted lambda = K/B = {lam:.3f} +- {lam_se:.3f} (paper: 0.26 for glass beads).
+Numbers in <a href="summary.json">summary.json</a>.</p>
+{body}
+<h2>Runs in the form of Table 1 (DEM above, the paper's experiments below)</h2>
+<table><tr>{th}</tr>
+{trs}
+{ptrs}
+</table></body></html>"""
+    (tmp / "index.html").write_text(page)
+    atomic_json(tmp / "summary.json", summary)
+    old = out.with_name(out.name + ".old")
+    if out.exists():
+        shutil.rmtree(old, ignore_errors=True)
+        out.rename(old)
+    tmp.rename(out)
+    shutil.rmtree(old, ignore_errors=True)
+    print(f"campaign report: {out / 'index.html'} (lambda = {lam:.3f} +- {lam_se:.3f})")
+
+
+if __name__ == "__main__":
+    main()
