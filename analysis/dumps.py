@@ -184,7 +184,7 @@ def _binary_frames(path: str, columns, allow_partial: bool) -> Iterator[Frame]:
 def expand(pattern) -> list[str]:
     """Files matching a glob (or a list of paths), ordered by the step in their name when
     they carry one (dump.<step>.bin), else by name."""
-    files = list(pattern) if isinstance(pattern, (list, tuple)) else glob.glob(str(pattern))
+    files = [str(f) for f in pattern] if isinstance(pattern, (list, tuple)) else glob.glob(str(pattern))
     if not files:
         raise DumpError(f"dumps = {pattern!r}: no file matches")
 

@@ -251,9 +251,11 @@ def derive(p: dict) -> dict:
         duration = (g["fill_height"] - h_final) / max(-hdot, 1e-12)
         h_end = h_final
     steps = lambda t: max(int(round(t / dt)), 1)
-    dump_every = steps(num["dump_interval"])
+    # thermo | dump | restart intervals (in steps): every restart step has a thermo row,
+    # from which a resumed run continues the meter's totals
+    thermo_every = steps(min(num["thermo_interval"], num["dump_interval"]))
+    dump_every = thermo_every * max(int(round(num["dump_interval"] / (thermo_every * dt))), 1)
     restart_every = dump_every * max(int(round(num["restart_interval"] / num["dump_interval"])), 1)
-    thermo_every = steps(num["thermo_interval"])
     drain_steps = dump_every * max(int(math.ceil(duration / (dump_every * dt))), 1)
     return {
         "rayleigh_time": t_r,

@@ -175,13 +175,19 @@ class Runner:
         if thermo_path.exists() and restarts:
             prev = np.loadtxt(thermo_path, ndmin=2)
             rows = [list(r) for r in prev if r[0] <= s0]
+        # the thermo history is appended as it arrives, so that a killed run keeps it
+        np.savetxt(thermo_path, np.array(rows).reshape(-1, len(THERMO_COLS)),
+                   header=" ".join(THERMO_COLS), fmt="%.10g")
+        self._thermo_file = open(thermo_path, "a")
         self._rows = rows
         self._fill = fill
         self._n_stop = n_stop
+        self._meter_offset = None
         t0 = time.time()
         out = self._liggghts({"stage": 2, "restart_file": str(start.relative_to(self.dir)),
                               "end_step": end_step, "n_stop": n_stop},
                              f"log.drain.{s0}", total_steps=end_step, stage="drain", first_step=s0)
+        self._thermo_file.close()
         if "SILO-DRAINED" not in out:
             raise RunError(f"drain stage of {self.dir.name} did not finish; see log.drain.{s0}")
         wall = time.time() - t0
@@ -243,10 +249,22 @@ class Runner:
                 parts = line.split()
                 if stage == "drain" and num_re.match(line):
                     row = [float(v) for v in parts]
+                    # LIGGGHTS 3.8 restarts neither the clock nor the meter's totals from a
+                    # restart file: time is step x dt, and the meter continues from the
+                    # totals recorded at the restart step
+                    row[1] = row[0] * dt
+                    if self._meter_offset is None:
+                        base = [r for r in self._rows if r[0] == row[0]]
+                        self._meter_offset = ([base[0][k] - row[k] for k in (5, 6, 7, 8)]
+                                              if base else [0.0] * 4)
+                    for k, off in zip((5, 6, 7, 8), self._meter_offset):
+                        row[k] += off
                     if self._rows and row[0] <= self._rows[-1][0]:
                         continue  # first row of a chunk repeats the last of the previous one
                     self._check_row(row)
                     self._rows.append(row)
+                    self._thermo_file.write(" ".join(f"{v:.10g}" for v in row) + "\n")
+                    self._thermo_file.flush()
                     step = row[0]
                 elif stage == "fill" and len(parts) == 6 and parts[0].isdigit():
                     step = float(parts[0])

@@ -137,7 +137,13 @@ def bench_dem(steps):
     base = OUT / "dem"
     if not (base / "fill.json").is_file():
         render(load_case(ROOT / "dem_cases/cases/demo.toml"), base)
-        Runner(base, 2).fill()
+        demo = ROOT / "runs" / "demo"
+        if (demo / "fill.json").is_file() and (demo / "in.silo").read_text() == (base / "in.silo").read_text():
+            # reuse the demo's settled bed (same deck): the benchmark times the drain only
+            shutil.copy(demo / "restart" / "filled.restart", base / "restart" / "filled.restart")
+            shutil.copy(demo / "fill.json", base / "fill.json")
+        else:
+            Runner(base, 2).fill()
     fill = json.loads((base / "fill.json").read_text())
     res = {}
     for np_ in (1, 2):

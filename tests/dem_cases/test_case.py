@@ -95,6 +95,7 @@ def test_derived_values():
     assert sum(k["mass_fraction"] for k in d["size_classes"]) == pytest.approx(1.0)
     assert d["Hhat_start"] == pytest.approx(0.04 * 0.004 / 0.02 ** 2)
     assert d["restart_every"] % d["dump_every"] == 0
+    assert d["dump_every"] % d["thermo_every"] == 0
     assert d["drain_steps"] % d["dump_every"] == 0
 
 
