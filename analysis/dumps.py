@@ -45,12 +45,19 @@ class Frame:
     source: str = ""
 
     @property
+    def _cols(self) -> np.ndarray:
+        # column-major copy made once: contiguous columns are much faster to compute with
+        if not hasattr(self, "_t"):
+            self._t = np.ascontiguousarray(self.data.T)
+        return self._t
+
+    @property
     def natoms(self) -> int:
         return self.data.shape[0]
 
     def __getitem__(self, name: str) -> np.ndarray:
         try:
-            return self.data[:, self.columns.index(name)]
+            return self._cols[self.columns.index(name)]
         except ValueError:
             raise DumpError(f"{self.source}: frame at step {self.step} has no column {name!r} "
                             f"(columns: {' '.join(self.columns)})") from None

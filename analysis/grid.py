@@ -116,18 +116,24 @@ class Accumulator:
         if len(x) == 0:
             return
         if self.kernel == "bins":
-            ix = np.searchsorted(g.x_edges, x, side="right") - 1
-            iz = np.searchsorted(g.z_edges, z, side="right") - 1
-            ok = (ix >= 0) & (ix < nx) & (iz >= 0) & (iz < nz)
-            flat = iz[ok] * nx + ix[ok]
-            keep = sampled[flat]
-            flat = flat[keep]
-            sel = np.flatnonzero(ok)[keep]
-            wts = vol[sel]
-            vals = {"vol": wts, "vol_u": wts * u[sel], "vol_w": wts * w[sel],
-                    "vol_e": wts * (u[sel] ** 2 + w[sel] ** 2), "count": np.ones(len(sel))}
-            for f, v in vals.items():
-                self.sums[f] += np.bincount(flat, weights=v, minlength=nx * nz)
+            # regular grid: the cell index by arithmetic (searchsorted is ~5x slower)
+            fx = (x - g.x_edges[0]) * (nx / (g.x_edges[-1] - g.x_edges[0]))
+            fz = (z - g.z_edges[0]) * (nz / (g.z_edges[-1] - g.z_edges[0]))
+            ok = (fx >= 0) & (fx < nx) & (fz >= 0) & (fz < nz)
+            flat = fz[ok].astype(np.int64) * nx + fx[ok].astype(np.int64)
+            if cell_mask is not None:
+                keep = sampled[flat]
+                flat, sel = flat[keep], np.flatnonzero(ok)[keep]
+                vol, u, w = vol[sel], u[sel], w[sel]
+            else:
+                vol, u, w = vol[ok], u[ok], w[ok]
+            m = nx * nz
+            vu, vw = vol * u, vol * w
+            self.sums["vol"] += np.bincount(flat, weights=vol, minlength=m)
+            self.sums["vol_u"] += np.bincount(flat, weights=vu, minlength=m)
+            self.sums["vol_w"] += np.bincount(flat, weights=vw, minlength=m)
+            self.sums["vol_e"] += np.bincount(flat, weights=vu * u + vw * w, minlength=m)
+            self.sums["count"] += np.bincount(flat, minlength=m)
             return
         wx, ixs = _axis_weights(x, g.x_edges, self.width, self.kx, walls=self.x_walls)
         wz, izs = _axis_weights(z, g.z_edges, self.width, self.kz)

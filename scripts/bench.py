@@ -28,7 +28,7 @@ import numpy as np
 
 from silo_io import ROOT, atomic_json
 
-sys.path.insert(0, str(ROOT / "tests"))
+
 OUT = ROOT / "bench" / "out"
 
 
@@ -60,7 +60,7 @@ def bench_model():
 
 
 def _frames(n_grains=21000, n_frames=12, seed=5):
-    from analysis.synthetic import make_frames
+    from tests.analysis.synthetic import make_frames
     rng = np.random.default_rng(seed)
     fr = make_frames(rng, L=0.04, B=0.007, H0=0.16, n_frames=n_frames, Q=1e-12)
     n = min(n_grains, min(len(d) for _, d in fr))
@@ -70,11 +70,11 @@ def _frames(n_grains=21000, n_frames=12, seed=5):
 def bench_readers(quick):
     from analysis import dumps
     from analysis.grid import Accumulator, Grid
-    from analysis.synthetic import write_binary, write_text
+    from tests.analysis.synthetic import write_binary, write_text
     OUT.mkdir(parents=True, exist_ok=True)
     frames = _frames(n_frames=6 if quick else 12)
     nrec = sum(len(d) for _, d in frames)
-    write_text(OUT / "frames.txt", frames)
+    write_text(OUT / "frames.txt", frames, liggghts_format=True)
     for s, d in frames:
         write_binary(OUT / f"dump.{s}.bin", [(s, d)], chunks=2)
     grid = Grid.regular(-0.04, 0.0, 0.0, 0.16, 0.001, 0.001, 0.007)

@@ -41,7 +41,10 @@ def make_frames(rng, L=0.03, B=0.005, D=0.001, K=1.5e-3, Q=5e-4, H0=0.09, zf=-0.
 BOX = ((-0.04, 0.01), (-1e-4, 0.0051), (-0.01, 0.12))
 
 
-def write_text(path, frames, columns=COLUMNS, box=BOX):
+def write_text(path, frames, columns=COLUMNS, box=BOX, liggghts_format=False):
+    """Text dump; with ``liggghts_format`` numbers are written as LIGGGHTS does (%g,
+    6 significant digits), otherwise exactly (repr)."""
+    num = (lambda v: f"{v:g}") if liggghts_format else (lambda v: repr(float(v)))
     with open(path, "w") as f:
         for step, data in frames:
             f.write(f"ITEM: TIMESTEP\n{step}\nITEM: NUMBER OF ATOMS\n{len(data)}\n")
@@ -50,7 +53,7 @@ def write_text(path, frames, columns=COLUMNS, box=BOX):
                 f.write(f"{lo:.16e} {hi:.16e}\n")
             f.write("ITEM: ATOMS " + " ".join(columns) + " \n")
             for row in data:
-                f.write(" ".join(repr(float(v)) if j > 1 else str(int(v)) for j, v in enumerate(row)) + " \n")
+                f.write(" ".join(num(v) if j > 1 else str(int(v)) for j, v in enumerate(row)) + " \n")
 
 
 def write_binary(path, frames, box=BOX, chunks=2):
