@@ -201,6 +201,14 @@ class Runner:
         np.savetxt(self.dir / "outflow.tmp", outflow, fmt="%.10g",
                    header="time_s time_since_open_s metered_mass_kg metered_count atoms")
         os.replace(self.dir / "outflow.tmp", self.dir / "outflow.txt")
+        # steady outflow: metered mass linear in time over the second half of the drain
+        t_, m_ = outflow[:, 0], outflow[:, 2]
+        sel = t_ >= t_[0] + 0.5 * (t_[-1] - t_[0])
+        r2 = mdot = float("nan")
+        if sel.sum() >= 3 and np.ptp(m_[sel]) > 0:
+            coef = np.polyfit(t_[sel], m_[sel], 1)
+            mdot = float(coef[0])
+            r2 = float(1 - np.var(m_[sel] - np.polyval(coef, t_[sel])) / np.var(m_[sel]))
         version = re.search(r"LIGGGHTS \(Version ([^,]+)", out)
         steps_run = int(rows[-1, 0]) - s0
         info = {"liggghts_version": version.group(1) if version else "unknown", "np": self.np,
@@ -209,11 +217,15 @@ class Runner:
                 "particle_steps_per_s": float(np.mean(rows[rows[:, 0] > s0, 2]) * steps_run / wall)
                 if steps_run else None,
                 "end_step": int(rows[-1, 0]), "grains_left": int(rows[-1, 2]),
-                "resumed_from": s0 if restarts else None, "density": rho}
+                "resumed_from": s0 if restarts else None, "density": rho,
+                "outflow_rate_kg_s": mdot, "outflow_linearity_R2": r2,
+                "settled_solid_fraction": fill["solid_fraction"],
+                "max_overlap_over_D_settled": fill["max_overlap_over_D"]}
         atomic_write(self.dir / "run.json", json.dumps(info, indent=2))
         atomic_write(self.dir / "dumps.done", "complete\n")
         self.say(f"[drain] done: {int(rows[-1, 6] + rows[-1, 8])} grains metered, "
-                 f"{int(rows[-1, 2])} left, {wall:.0f} s wall")
+                 f"{int(rows[-1, 2])} left, {wall:.0f} s wall; outflow {mdot * 1e3:.2f} g/s, "
+                 f"R^2 of the metered mass {r2:.4f}")
 
     # ----------------------------------------------------------------- process
     def _check_row(self, row):

@@ -272,6 +272,12 @@ class AvalancheModel:
             eta = np.where(hh > 0, (zs - z) / hh, np.inf)
         return d, zs, z, hh, qq, eta
 
+    @staticmethod
+    def _above(z, zs):
+        """Above the free surface; beyond the ends of the tilted line (zs NaN) the
+        surface is taken as the tilted line's end height (z = 0 there)."""
+        return np.where(np.isnan(zs), z > 0, z > np.nan_to_num(zs))
+
     def streamfunction(self, X, Z, H, sol=None):
         """Composite Psi = Psi_0 + psi - psi_ (4.6) in the silo frame (m^2/s): the layer's
         psi relative to its basal value psi_ = -q adds q (1 - F(eta)) to the deep flow
@@ -282,7 +288,7 @@ class AvalancheModel:
         psi = self.deep.Psi(X, np.maximum(Z, 1e-12))
         inside = (eta >= 0) & (eta <= 1)
         psi = psi + np.where(inside, qq * (1.0 - profile_integral(np.clip(eta, 0, 1))), 0.0)
-        return np.where(z > zs, np.nan, psi)
+        return np.where(self._above(z, zs), np.nan, psi)
 
     def velocity(self, X, Z, H, sol=None):
         """Composite (U, W) (m/s): deep flow plus u-bar f(eta) along the slope inside the
@@ -298,6 +304,6 @@ class AvalancheModel:
             ub = np.where(hh > 0, qq / hh, 0.0)
         u = np.where(inside, ub * profile(np.clip(eta, 0, 1)), 0.0)
         ca, sa = math.cos(self.alpha), math.sin(self.alpha)
-        above = z > zs
+        above = self._above(z, zs)
         nan = lambda a: np.where(above, np.nan, a)
         return nan(U + u * ca), nan(W - u * sa), nan(u)
