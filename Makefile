@@ -31,10 +31,11 @@ help:  ## list the targets
 	@echo "campaign: $(CAMPAIGN)"
 
 # ---------------------------------------------------------------- installation
-$(VENV)/.installed: requirements.txt
+$(VENV)/.installed: requirements.txt analysis/_fastparse.c
 	$(PYTHON) -m venv $(VENV)
 	$(VENV)/bin/pip install --quiet --upgrade pip
 	$(VENV)/bin/pip install --quiet -r requirements.txt
+	$(VENV)/bin/python -c "from analysis import fastparse; fastparse.build() or print('note: no C compiler; text dumps use numpy.loadtxt')"
 	touch $@
 
 venv: $(VENV)/.installed

@@ -67,11 +67,18 @@ class Frame:
 
 
 # ------------------------------------------------------------------------------ text
-def _parse_floats(body: bytes, ncol: int) -> np.ndarray:
-    """Whitespace-separated numbers of a frame body, flattened. numpy's C loadtxt is the
-    fastest parser among the pinned dependencies (about 2e6 rows/s here); a malformed row
-    falls back to a tolerant parse so that the caller can report a clear count mismatch."""
+def _parse_floats(body: bytes, ncol: int, natoms: int = 0) -> np.ndarray:
+    """Whitespace-separated numbers of a frame body, flattened: the harness's C parser
+    (analysis.fastparse) when it can be built, else numpy's loadtxt; a malformed token
+    gives NaN there so that the caller reports a clear count mismatch or NaN error."""
     import io
+    from . import fastparse
+    try:
+        fast = fastparse.parse(body, natoms * ncol)
+        if fast is not None:
+            return fast
+    except ValueError:
+        pass
     try:
         return np.loadtxt(io.BytesIO(body), dtype=float, ndmin=2).ravel()
     except ValueError:
@@ -121,7 +128,7 @@ def _text_frames(path: str, allow_partial: bool) -> Iterator[Frame]:
         end = raw.find(b"ITEM: TIMESTEP", pos)
         last = end < 0
         end = n if last else end
-        vals = _parse_floats(raw[pos:end], len(cols)) if natoms else np.empty(0)
+        vals = _parse_floats(raw[pos:end], len(cols), natoms) if natoms else np.empty(0)
         if vals.size != natoms * len(cols):
             if last and vals.size < natoms * len(cols):
                 if allow_partial:
