@@ -15,7 +15,7 @@ MODEL_SRC    := $(wildcard model/*.py)
 ANALYSIS_SRC := $(wildcard analysis/*.py)
 RENDER_SRC   := dem_cases/case.py dem_cases/render.py dem_cases/template/in.silo.tmpl
 
-.PHONY: help deps liggghts venv demo run render coarse-grain fit report campaign test bench figures clean-case
+.PHONY: help deps liggghts venv demo run render coarse-grain fit report campaign calibrate test bench figures clean-case
 .SECONDARY:
 .DELETE_ON_ERROR:
 
@@ -27,6 +27,7 @@ help:  ## list the targets
 	@echo "make campaign [-j2]       every campaign case and reports/campaign/"
 	@echo "make bench                benchmarks (speed-ups and throughputs measured in one run)"
 	@echo "make figures              model figures (paper figures 2 and 4) in reports/model/"
+	@echo "make calibrate            mu(I) calibration of the material (writes dem_cases/calibration/glass.json)"
 	@echo "cases: $(CASES)"
 	@echo "campaign: $(CAMPAIGN)"
 
@@ -85,6 +86,11 @@ reports/campaign/index.html: $(foreach c,$(CAMPAIGN),runs/$(c)/fit.json) scripts
 campaign: deps
 	@$(MAKE) --no-print-directory NP=$(if $(filter -j%,$(MAKEFLAGS)),1,$(NP)) reports/campaign/index.html
 	@echo "campaign report: reports/campaign/index.html"
+
+# ----------------------------------------------------------------- calibration
+# regenerates the committed dem_cases/calibration/glass.json (about 15 min on 2 cores)
+calibrate: deps
+	$(PY) scripts/calibrate.py dem_cases/calibration/glass.toml --write
 
 # ------------------------------------------------------------------ checks
 test: deps

@@ -59,11 +59,15 @@ def fit_chi(L, K, Q, B, D, mu_w, mu0, wins):
 
 
 def load_calibration(case):
-    mat = case["params"]["case"].get("material", "glass")
-    path = ROOT / "dem_cases" / "calibration" / f"{mat}.json"
-    if path.is_file():
-        import json
-        return json.loads(path.read_text()), str(path.relative_to(ROOT))
+    """The committed calibration (dem_cases/calibration/*.json) whose material parameters
+    are exactly those of this case, or (None, None)."""
+    import json
+    mat = {"grains": case["params"]["grains"], "contact": case["params"]["contact"],
+           "timestep_fraction": case["params"]["numerics"]["timestep_fraction"]}
+    for path in sorted((ROOT / "dem_cases" / "calibration").glob("*.json")):
+        cal = json.loads(path.read_text())
+        if cal.get("material_parameters") == mat:
+            return cal, str(path.relative_to(ROOT))
     return None, None
 
 
@@ -122,11 +126,13 @@ def fit_run(run_dir) -> dict:
         av["status"] = "every window too close to the orifice for the tilted line"
         out["avalanche"] = av
         return out
-    chi_fit = fit_chi(L, K, Q, B, D, mu_w, mu0, use)
     cal, cal_path = load_calibration(case)
+    chi_fit = fit_chi(L, K, Q, B, D, mu_w, mu0, use)
     if cal:
+        # the calibrated rheology: the avalanche is then a prediction, chi_fitted a check
         av.update(mu0=cal["mu0"], mu0_source=cal_path, chi=cal["chi"], chi_source=cal_path,
-                  chi_fitted=chi_fit)
+                  chi_fitted=chi_fit, chi_predicted=cal["chi"], chi_predicted_se=cal.get("chi_se"),
+                  mu0_fitted=mu0)
         if "mu_w" in cal:
             av.update(mu_w=cal["mu_w"], mu_w_source=cal_path)
     else:

@@ -1,0 +1,33 @@
+"""The tiny mu(I) calibration through the real liggghts binary."""
+import json
+import math
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+pytestmark = [pytest.mark.dem, pytest.mark.skipif(shutil.which("liggghts") is None,
+                                                  reason="liggghts not installed (make deps)")]
+
+
+def test_tiny_calibration(tmp_path):
+    out = tmp_path / "cal"
+    subprocess.run([sys.executable, "scripts/calibrate.py", "dem_cases/calibration/glass-tiny.toml",
+                    "-o", str(out), "--jobs", "2"], check=True, cwd=ROOT)
+    cal = json.loads((out / "calibration.json").read_text())
+    flowing = [p for p in cal["inclinations"] if p["flowing"]]
+    assert len(flowing) >= 3
+    for p in flowing:
+        # steady, fully developed flow: the momentum balance fixes mu = tan(theta); the
+        # tiny layer's bulk average carries a few standard errors of noise
+        assert abs(p["mu"] - math.tan(math.radians(p["theta_deg"]))) < max(4 * p["mu_se"], 0.03)
+        # the normal stress carries the weight of the grains above (within the noise of
+        # the short sample, 35 %)
+        assert p["P_vs_weight_max_rel"] < 0.35
+        assert 0.5 < p["phi"] < 0.65
+    assert cal["within_uncertainty"]
+    assert cal["chi"] > 0 and cal["mu_2"] > cal["mu_s"] > 0.2
+    assert (out / "mu_I.png").is_file() and (out / "profiles.png").is_file()
