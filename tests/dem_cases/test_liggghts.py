@@ -115,3 +115,24 @@ def test_pipeline_on_ci_tiny(tiny_run):
     assert fit["K"] > 0 and fit["K_stderr"] < 0.2 * fit["K"]
     for f in ("index.html", "summary.json", "jmax.png", "W_profiles.png", "J_profiles.png"):
         assert (d / "report" / f).is_file()
+
+
+def test_bottom_orifice_variant(tmp_path):
+    """The centred bottom orifice (figure 1a): grains leave only through it, and Q (half the
+    outflow per unit gap, (2.5)) from velocities agrees with the meter."""
+    d = tmp_path / "bottom"
+    render(load_case(ROOT / "dem_cases" / "cases" / "ci-tiny-bottom.toml"), d)
+    Runner(d, np_=1, quiet=True).run()
+    fill = json.loads((d / "fill.json").read_text())
+    th = np.loadtxt(d / "thermo.txt")
+    missing = fill["atoms"] - th[:, 2]
+    counted = th[:, 6] + th[:, 8]
+    assert (missing <= counted).all() and (counted - missing).max() <= 20
+    assert counted[-1] > 0.2 * fill["atoms"]
+    run = json.loads((d / "run.json").read_text())
+    assert run["outflow_linearity_R2"] >= 0.99
+    from analysis.coarse_grain import coarse_grain, load_case_info
+    res = coarse_grain(load_case_info(d / "case.json"), str(d / "dumps" / "dump.*.bin"), d / "fields.h5",
+                       quiet=True, outflow=d / "outflow.txt")
+    # velocities and meter measure the same discharge (<= 20 %, as PTV and scale in the paper)
+    assert 0.8 < res["attrs"]["Q_ratio"] < 1.2
