@@ -160,13 +160,16 @@ def coarse_grain(case_info, dumps, out, kernel="gaussian", width=None, cell=None
     H = zf + heads[:, 1] * v_mean / (span * B * c0)
     drawdown = H[0] - H
     tw = p["drain"].get("transient_widths", 1.0)
-    steady = np.flatnonzero(drawdown >= tw * L)
+    # the steady window: after the transient and while the surface is clear of the orifice
+    # (mean H >= b + L/4; the same rule as dem_cases.run.steady_window)
+    clear = H >= g["orifice_opening"] + 0.25 * L
+    steady = np.flatnonzero((drawdown >= tw * L) & clear)
     if len(steady) < 3:
         raise ValueError(f"the surface drew down only {drawdown.max() * 1e3:.1f} mm, less than "
                          f"drain.transient_widths x L = {tw * L * 1e3:.1f} mm plus 3 frames: "
                          "no steady window; drain longer or lower drain.transient_widths")
-    i0 = steady[0]
-    hdot, h_icpt = np.polyfit(t[i0:], H[i0:], 1)
+    i0, i1 = steady[0], steady[-1]
+    hdot, h_icpt = np.polyfit(t[i0:i1 + 1], H[i0:i1 + 1], 1)
     # grids
     deep_margin = deep_margin if deep_margin is not None else 0.5 * L + 3 * D
     top = float(H[i0]) - deep_margin
@@ -174,15 +177,15 @@ def coarse_grain(case_info, dumps, out, kernel="gaussian", width=None, cell=None
     win_grid = Grid.regular(xlo, xhi, -0.6 * L, 0.4 * L, cell, cell, B)
     deep = Accumulator(deep_grid, kernel, width)
     front = Accumulator(deep_grid, kernel, width)
-    edges = np.linspace(t[i0], t[-1] + 1e-12, n_windows + 1)
+    edges = np.linspace(t[i0], t[i1] + 1e-12, n_windows + 1)
     wins = [Accumulator(win_grid, kernel, width) for _ in range(n_windows)]
     win_frames = [[] for _ in range(n_windows)]
     zc = np.repeat(deep_grid.z[:, None], deep_grid.shape[1], axis=1).ravel()
-    prog = Progress("coarse-grain", len(heads) - i0, quiet)
+    prog = Progress("coarse-grain", i1 + 1 - i0, quiet)
     total_in_frames = 0.0
     k = 0
     for j, fr in enumerate(dmp.read_frames(files, columns, allow_partial_last)):
-        if j >= len(heads):
+        if j > i1:
             break
         if j < i0:
             continue
@@ -216,8 +219,12 @@ def coarse_grain(case_info, dumps, out, kernel="gaussian", width=None, cell=None
                          "shallow for this deep_margin or cell size")
     pick = rows[np.linspace(0, len(rows) - 1, min(len(rows), 12)).astype(int)]
     Qv = float(-span * np.mean([np.mean(F["W"][i]) for i in pick]))
+    # the grains' volume flux through the same rows, in units of the bulk packing c0:
+    # what the meter measures (Q_meter) if the flowing grains were at c0
+    Qf = float(-span * np.mean([np.mean(F["phi"][i] * F["W"][i]) for i in pick]) / c0)
     if not side:
         Qv *= 0.5   # Q is half the outflow per gap for the symmetric silo (2.5)
+        Qf *= 0.5
     J = fl.horizontal_current(X if side else X[X <= 0], F["W"] if side else F["W"][:, X <= 0], 0.0)
     Xh = X if side else X[X <= 0]
     jmax, xmax = fl.current_maximum(Xh, J)
@@ -227,7 +234,7 @@ def coarse_grain(case_info, dumps, out, kernel="gaussian", width=None, cell=None
     if outflow is not None and Path(outflow).is_file():
         # outflow.txt (dem_cases.run): simulation time, time since opening, metered mass, ...
         o = np.loadtxt(outflow, ndmin=2)
-        sel = o[:, 0] >= t[i0]
+        sel = (o[:, 0] >= t[i0]) & (o[:, 0] <= t[i1])
         if sel.sum() >= 3:
             mdot = np.polyfit(o[sel, 0], o[sel, 2], 1)[0]
             q_meter = float(mdot / (c0 * p["grains"]["density"] * B))
@@ -263,10 +270,10 @@ def coarse_grain(case_info, dumps, out, kernel="gaussian", width=None, cell=None
         "timeseries": {"t": t, "H": H, "natoms": heads[:, 1].astype(float), "step": heads[:, 0]},
         "surface": surf,
         "surface_grid": {"X": win_grid.x, "Zrel": win_grid.z},
-        "attrs": {"Q": Qv, "Q_meter": q_meter if q_meter is not None else float("nan"),
+        "attrs": {"Q": Qv, "Q_flux": Qf, "Q_meter": q_meter if q_meter is not None else float("nan"),
                   "Q_ratio": Qv / q_meter if q_meter else float("nan"),
                   "L": L, "B": B, "D": D, "c0": c0, "Hdot": float(hdot), "t_steady": float(t[i0]),
-                  "t_end": float(t[-1]), "kernel": kernel, "kernel_width": width if kernel == "gaussian" else 0.0,
+                  "t_end": float(t[i1]), "H_steady": [float(H[i0]), float(H[i1])], "kernel": kernel, "kernel_width": width if kernel == "gaussian" else 0.0,
                   "cell": cell, "deep_margin": deep_margin, "n_windows": n_windows,
                   "geometry": g["orifice"], "case": p["case"]["name"],
                   "case_toml": case_info.get("toml", ""), "params": json.dumps(p),

@@ -92,6 +92,19 @@ def max_overlap(pos, r):
     return float(max((r[pairs[:, 0]] + r[pairs[:, 1]] - d).max(), 0.0))
 
 
+def steady_window(params, fill, atoms):
+    """Rows of the steady drain: the surface has drawn down by drain.transient_widths x L
+    (the paper's transient, section 3) and its mean height H, estimated from the grain
+    count at the fill's packing, is at least b + L/4, so that the tilted surface (about
+    27 deg) stays clear of the orifice; below that the outflow slows."""
+    g = params["geometry"]
+    zf = -g["orifice_height"]
+    H = zf + (fill["fill_height"] - zf) * np.asarray(atoms, float) / fill["atoms"]
+    clear = H >= g["orifice_opening"] + 0.25 * g["width"]
+    drawn = fill["fill_height"] - H >= params["drain"]["transient_widths"] * g["width"]
+    return clear & drawn
+
+
 class Runner:
     def __init__(self, run_dir, np_: int = 1, quiet: bool = False):
         self.dir = Path(run_dir).resolve()
@@ -201,9 +214,11 @@ class Runner:
         np.savetxt(self.dir / "outflow.tmp", outflow, fmt="%.10g",
                    header="time_s time_since_open_s metered_mass_kg metered_count atoms")
         os.replace(self.dir / "outflow.tmp", self.dir / "outflow.txt")
-        # steady outflow: metered mass linear in time over the second half of the drain
+        # steady outflow: metered mass linear in time over the steady window, after the
+        # transient (drawdown of drain.transient_widths x L) and while the surface stays
+        # clear of the orifice (mean height H >= b + L/4, see steady_window)
         t_, m_ = outflow[:, 0], outflow[:, 2]
-        sel = t_ >= t_[0] + 0.5 * (t_[-1] - t_[0])
+        sel = steady_window(self.params, fill, rows[:, 2])
         r2 = mdot = float("nan")
         if sel.sum() >= 3 and np.ptp(m_[sel]) > 0:
             coef = np.polyfit(t_[sel], m_[sel], 1)
@@ -219,6 +234,7 @@ class Runner:
                 "end_step": int(rows[-1, 0]), "grains_left": int(rows[-1, 2]),
                 "resumed_from": s0 if restarts else None, "density": rho,
                 "outflow_rate_kg_s": mdot, "outflow_linearity_R2": r2,
+                "steady_window_s": [float(t_[sel][0]), float(t_[sel][-1])] if sel.any() else None,
                 "settled_solid_fraction": fill["solid_fraction"],
                 "max_overlap_over_D_settled": fill["max_overlap_over_D"]}
         atomic_write(self.dir / "run.json", json.dumps(info, indent=2))

@@ -93,6 +93,8 @@ def fit_run(run_dir) -> dict:
     out = {
         "case": p["case"]["name"], "geometry": g["orifice"], "L": L, "B": B, "D": D, "b": b,
         "Q_velocities": Q, "Q_meter": float(at["Q_meter"]), "Q_ratio": float(at["Q_ratio"]),
+        "Q_flux": float(at.get("Q_flux", float("nan"))),
+        "H_steady": [float(v) for v in at.get("H_steady", [float("nan")] * 2)],
         "c0": c0, "Hdot": float(at["Hdot"]),
         "K": K, "K_stderr": K_se, "K_profiles": Kp, "K_profiles_stderr": Kp_se,
         "lambda": calibrate.gap_ratio(K, B), "lambda_stderr": K_se / B,

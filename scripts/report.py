@@ -231,6 +231,8 @@ def write_index(out_dir, fit, figs):
         ("Q from velocities (mm^2/s)", f"{fit['Q_velocities'] * 1e6:.1f}"),
         ("Q from the meter (mm^2/s)", f"{fit['Q_meter'] * 1e6:.1f}"),
         ("ratio velocities / meter", f"{fit['Q_ratio']:.3f}"),
+        ("Q from the volume flux phi W / c0 (mm^2/s)", f"{fit['Q_flux'] * 1e6:.1f}"),
+        ("steady window, mean height H (mm)", f"{fit['H_steady'][0] * 1e3:.1f} to {fit['H_steady'][1] * 1e3:.1f}"),
         ("K from J_max(Z), (4.5) (mm)", f"{fit['K'] * 1e3:.3f} +- {fit['K_stderr'] * 1e3:.3f}"),
         ("K from W(X) profiles (mm)", f"{fit['K_profiles'] * 1e3:.3f} +- {fit['K_profiles_stderr'] * 1e3:.3f}"),
         ("lambda = K/B", f"{fit['lambda']:.3f} (paper: 0.26)"),
