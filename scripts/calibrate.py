@@ -24,18 +24,13 @@ matplotlib.use("agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from silo_io import ROOT, atomic_json  # noqa: E402
+from silo_io import ROOT, atomic_json, save_figure  # noqa: E402
 
 from analysis import rheology  # noqa: E402
 from dem_cases import chute  # noqa: E402
 from model import scales  # noqa: E402
 
 
-def save(fig, path):
-    tmp = path.with_name(path.stem + ".tmp.png")
-    fig.savefig(tmp, bbox_inches="tight", dpi=110)
-    plt.close(fig)
-    os.replace(tmp, path)
 
 
 def main(argv=None):
@@ -95,7 +90,7 @@ def main(argv=None):
     axes[3].set_xlim(0, 1)
     axes[0].legend(fontsize=7)
     fig.suptitle("Depth profiles of the steady inclined flows")
-    save(fig, out / "profiles.png")
+    save_figure(fig, out / "profiles.png")
     fig, ax = plt.subplots(figsize=(4.5, 3.6))
     I = np.array([p["I"] for p in points])
     ax.errorbar(I, [p["mu"] for p in points], xerr=[p["I_se"] for p in points],
@@ -108,7 +103,7 @@ def main(argv=None):
     ax.set_ylabel(r"$\mu$")
     ax.set_title("mu(I) of the silo material")
     ax.legend(fontsize=7)
-    save(fig, out / "mu_I.png")
+    save_figure(fig, out / "mu_I.png")
     if a.write:
         atomic_json(ROOT / "dem_cases" / "calibration" / f"{name}.json", result)
     print(f"calibration {name}: mu_s = {fit['mu_s']:.3f} +- {fit['mu_s_se']:.3f}, mu_2 = {fit['mu_2']:.3f} "

@@ -25,7 +25,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from scipy.optimize import curve_fit  # noqa: E402
 
-from silo_io import atomic_json  # noqa: E402
+from silo_io import atomic_json, replace_dir, save_figure  # noqa: E402
 
 from model import kinematic  # noqa: E402
 
@@ -43,11 +43,6 @@ PAPER_TABLE1 = [
 ]
 
 
-def save(fig, path):
-    tmp = path.with_name(path.stem + ".tmp.png")
-    fig.savefig(tmp, bbox_inches="tight", dpi=110)
-    plt.close(fig)
-    os.replace(tmp, path)
 
 
 def beverloo(b_minus, C, k, D):
@@ -98,7 +93,7 @@ def main(argv=None):
     else:
         axes[1].text(0.5, 0.5, "no pair of runs with one B and two D", ha="center",
                      transform=axes[1].transAxes)
-    save(fig, tmp / "K_vs_B_D.png")
+    save_figure(fig, tmp / "K_vs_B_D.png")
     figs.append(("K_vs_B_D.png", "Kinematic constant K fitted per run against the gap B, with "
                  "K = lambda B (paper figure 9), and against the grain size D at fixed B."))
     # figure 10: collapse with H^
@@ -119,7 +114,7 @@ def main(argv=None):
     axes[0].set_title("Maximum current (fig. 10a)")
     axes[1].set_title("Its location (fig. 10b)")
     axes[0].legend(fontsize=6)
-    save(fig, tmp / "collapse.png")
+    save_figure(fig, tmp / "collapse.png")
     figs.append(("collapse.png", "J_max/Q and X_max/L of all runs against H^ = H B / L^2, over the "
                  "theory with the fitted lambda and with the paper's 0.26 (paper figure 10)."))
     # Beverloo-type law over the side-orifice runs
@@ -146,7 +141,7 @@ def main(argv=None):
         ax.set_ylabel(r"$Q$ (mm$^2$/s)")
         ax.set_title("Outflow against the Beverloo-type law")
         ax.legend(fontsize=7)
-        save(fig, tmp / "beverloo.png")
+        save_figure(fig, tmp / "beverloo.png")
         figs.append(("beverloo.png", "Metered outflow per unit gap against (b - k D)^(3/2) with C and "
                      "k fitted: a Beverloo-type law for the side orifice."))
     # table
@@ -188,12 +183,7 @@ Numbers in <a href="summary.json">summary.json</a>.</p>
 </table></body></html>"""
     (tmp / "index.html").write_text(page)
     atomic_json(tmp / "summary.json", summary)
-    old = out.with_name(out.name + ".old")
-    if out.exists():
-        shutil.rmtree(old, ignore_errors=True)
-        out.rename(old)
-    tmp.rename(out)
-    shutil.rmtree(old, ignore_errors=True)
+    replace_dir(tmp, out)
     print(f"campaign report: {out / 'index.html'} (lambda = {lam:.3f} +- {lam_se:.3f})")
 
 

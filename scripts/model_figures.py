@@ -21,16 +21,11 @@ matplotlib.use("agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from silo_io import ROOT  # noqa: E402,F401
+from silo_io import ROOT, save_figure  # noqa: E402,F401
 
 from model import avalanche, kinematic  # noqa: E402
 
 
-def save(fig, path):
-    tmp = path.with_name(path.stem + ".tmp.png")
-    fig.savefig(tmp, bbox_inches="tight", dpi=110)
-    plt.close(fig)
-    os.replace(tmp, path)
 
 
 def figure2(path):
@@ -54,7 +49,7 @@ def figure2(path):
     axes[2].set_ylabel(r"$\hat Z$")
     axes[2].set_title(r"(c) streamlines $\hat\Psi_0$ = -0.1, ..., -0.9")
     fig.suptitle("Kinematic deep flow, mirrored Green functions / cosine series (paper figure 2)")
-    save(fig, path)
+    save_figure(fig, path)
 
 
 def figure4(path):
@@ -92,7 +87,7 @@ def figure4(path):
     axes[2].set_title("(c) streamlines, descending frame")
     axes[2].legend(fontsize=7)
     fig.suptitle("Avalanching layer for run 3 of Table 1 (paper figure 4)")
-    save(fig, path)
+    save_figure(fig, path)
 
 
 def main():

@@ -23,7 +23,7 @@ matplotlib.use("agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from silo_io import atomic_json, load_run, windows  # noqa: E402
+from silo_io import atomic_json, load_run, replace_dir, save_figure, windows  # noqa: E402
 
 from model import avalanche, kinematic  # noqa: E402
 from analysis import fields as afields  # noqa: E402
@@ -31,11 +31,6 @@ from analysis import fields as afields  # noqa: E402
 plt.rcParams.update({"figure.dpi": 110, "font.size": 9, "axes.grid": True, "grid.alpha": 0.3})
 
 
-def save(fig, path):
-    tmp = path.with_name(path.stem + ".tmp.png")
-    fig.savefig(tmp, bbox_inches="tight")
-    plt.close(fig)
-    os.replace(tmp, path)
 
 
 def fig_jmax(fit, L, K, out):
@@ -49,7 +44,7 @@ def fig_jmax(fit, L, K, out):
     ax.set_ylabel(r"$Z/L$")
     ax.set_title("Maximum horizontal current (fig. 8a)")
     ax.legend()
-    save(fig, out)
+    save_figure(fig, out)
 
 
 def _heights(Z, n=5):
@@ -73,7 +68,7 @@ def fig_profiles(F, fit, L, K, Q, out_w, out_j):
     ax.set_ylabel(r"$W$ (mm/s)")
     ax.set_title("Vertical velocity, DEM (dots) and (2.8) (lines) (fig. 8b)")
     ax.legend(fontsize=7)
-    save(fig, out_w)
+    save_figure(fig, out_w)
     fig, ax = plt.subplots(figsize=(4.6, 3.6))
     for c, i in zip(colors, idx):
         ax.plot(X / L, deep["J"][i] / Q, "o", color=c, ms=3)
@@ -86,7 +81,7 @@ def fig_profiles(F, fit, L, K, Q, out_w, out_j):
     ax.set_ylabel(r"$J/Q$")
     ax.set_title("Horizontal current (fig. 8c)")
     ax.legend(fontsize=7)
-    save(fig, out_j)
+    save_figure(fig, out_j)
 
 
 def _model(fit, av):
@@ -112,7 +107,7 @@ def fig_streamlines(F, fit, av, out):
                    levels=levels, colors="k", linewidths=0.8, linestyles="solid")
         ax.set_title(f"DEM, H = {H * 1e3:.0f} mm", fontsize=8)
         ax = axes[0, j]
-        if m is not None and H > 0.5 * L * math.tan(m.alpha):
+        if _solvable(m, H, L):
             XX, ZZ = np.meshgrid(np.linspace(-L, 0, 120), np.linspace(1e-4, Z.max(), 120))
             sol = m.solve(H)
             ax.contour(XX / L, ZZ / L, m.streamfunction(XX, ZZ, H, sol), levels=levels,
@@ -125,7 +120,7 @@ def fig_streamlines(F, fit, av, out):
     axes[0, 0].set_ylabel(r"$Z/L$")
     axes[1, 0].set_ylabel(r"$Z/L$")
     fig.suptitle("Streamlines at Q/8 increments, model (top) and DEM (bottom) (fig. 11)")
-    save(fig, out)
+    save_figure(fig, out)
 
 
 def fig_layer_speed(F, fit, av, out):
@@ -142,7 +137,7 @@ def fig_layer_speed(F, fit, av, out):
         data = np.where(np.nan_to_num(w["phi"]) > 0.25 * fit["c0"], w["dspeed"], np.nan)
         im = axes[1, j].pcolormesh(Xg / L, Zr / L, data, vmin=0, vmax=vmax, cmap="jet", shading="auto")
         axes[1, j].set_title(f"DEM |V - V0|, H = {H * 1e3:.0f} mm", fontsize=7)
-        if m is not None and H > 0.5 * L * math.tan(m.alpha):
+        if _solvable(m, H, L):
             XX, ZZ = np.meshgrid(np.linspace(-L, 0, 100), H + np.linspace(Zr[0], Zr[-1], 100))
             _, _, u = m.velocity(XX, ZZ, H)
             axes[0, j].pcolormesh(XX / L, (ZZ - H) / L, u, vmin=0, vmax=vmax, cmap="jet", shading="auto")
@@ -154,19 +149,30 @@ def fig_layer_speed(F, fit, av, out):
     axes[1, 0].set_ylabel(r"$(Z - H)/L$")
     fig.colorbar(im, ax=axes, label="speed (m/s)", shrink=0.8)
     fig.suptitle("Avalanching-layer speed with the deep flow subtracted (fig. 12)")
-    save(fig, out)
+    save_figure(fig, out)
+
+
+def _layer_setup(F, fit, av):
+    """Descent windows with layer profiles, the model (None without a comparison) and one
+    colour per window."""
+    wins = [w for w in windows(F) if "k" in w]
+    m = _model(fit, av) if av.get("status") == "ok" else None
+    return wins, m, plt.cm.plasma(np.linspace(0, 0.85, len(wins)))
+
+
+def _solvable(m, H, L):
+    """The model applies while the tilted line stays above the orifice."""
+    return m is not None and H > 0.5 * L * math.tan(m.alpha)
 
 
 def fig_qk(F, fit, av, out):
-    wins = [w for w in windows(F) if "k" in w]
+    wins, m, colors = _layer_setup(F, fit, av)
     fig, axes = plt.subplots(1, 2, figsize=(8.5, 3.5))
-    m = _model(fit, av) if av.get("status") == "ok" else None
-    colors = plt.cm.plasma(np.linspace(0, 0.85, len(wins)))
     for c, w in zip(colors, wins):
         H = float(w["attrs"]["H"])
         axes[0].plot(w["x"] * 1e3, w["q"] * 1e6, "o", color=c, ms=3)
         axes[1].plot(w["x"] * 1e3, w["k"] * 1e6, "o", color=c, ms=3)
-        if m is not None and H > 0.5 * fit["L"] * math.tan(m.alpha):
+        if _solvable(m, H, fit["L"]):
             d = m.dimensional(m.solve(H))
             axes[0].plot(d["x"] * 1e3, d["q"] * 1e6, "-", color=c, label=f"H = {H * 1e3:.0f} mm")
             axes[1].plot(d["x"] * 1e3, d["k"] * 1e6, "-", color=c)
@@ -177,20 +183,18 @@ def fig_qk(F, fit, av, out):
     axes[0].legend(fontsize=7)
     axes[0].set_title("Layer discharge q(x): DEM dots, model lines (fig. 13a)")
     axes[1].set_title("Layer kinetic energy k(x) (fig. 13b)")
-    save(fig, out)
+    save_figure(fig, out)
 
 
 def fig_depth(F, fit, av, out):
-    wins = [w for w in windows(F) if "k" in w]
+    wins, m, colors = _layer_setup(F, fit, av)
     fig, axes = plt.subplots(1, 2, figsize=(8.5, 3.4))
-    m = _model(fit, av) if av.get("status") == "ok" else None
-    colors = plt.cm.plasma(np.linspace(0, 0.85, len(wins)))
     Xg = F["surface"]["X"]
     for c, w in zip(colors, wins):
         H = float(w["attrs"]["H"])
         axes[0].plot(w["x"] * 1e3, w["h"] * 1e3, "o", color=c, ms=3)
         axes[1].plot(Xg * 1e3, w["Zs"] * 1e3, "o", color=c, ms=3)
-        if m is not None and H > 0.5 * fit["L"] * math.tan(m.alpha):
+        if _solvable(m, H, fit["L"]):
             d = m.dimensional(m.solve(H))
             axes[0].plot(d["x"] * 1e3, d["h"] * 1e3, "-", color=c, label=f"H = {H * 1e3:.0f} mm")
             ca, sa = math.cos(m.alpha), math.sin(m.alpha)
@@ -203,7 +207,7 @@ def fig_depth(F, fit, av, out):
     axes[1].set_ylabel(r"$\tilde Z - H$ (mm)")
     axes[1].set_title(f"Free surface (measured angle {fit['surface_angle_deg']:.1f} deg)")
     axes[0].legend(fontsize=7)
-    save(fig, out)
+    save_figure(fig, out)
 
 
 CAPTIONS = {
@@ -291,12 +295,7 @@ def report(run_dir):
     atomic_json(out / "summary.json", summary)
     write_index(out, fit, figs)
     final = run_dir / "report"
-    old = run_dir / "report.old"
-    if final.exists():
-        shutil.rmtree(old, ignore_errors=True)
-        final.rename(old)
-    out.rename(final)
-    shutil.rmtree(old, ignore_errors=True)
+    replace_dir(out, final)
     print(f"report: {final / 'index.html'}")
 
 

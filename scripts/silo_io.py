@@ -46,6 +46,28 @@ def _jsonable(o):
     raise TypeError(type(o))
 
 
+def save_figure(fig, path):
+    """Write a matplotlib figure atomically (temporary name, then rename) and close it."""
+    import matplotlib.pyplot as plt
+    path = Path(path)
+    tmp = path.with_name(path.stem + ".tmp.png")
+    fig.savefig(tmp, bbox_inches="tight", dpi=110)
+    plt.close(fig)
+    os.replace(tmp, path)
+
+
+def replace_dir(tmp, final):
+    """Swap a finished output folder into place, so a crash never leaves a half report."""
+    import shutil
+    tmp, final = Path(tmp), Path(final)
+    old = final.with_name(final.name + ".old")
+    if final.exists():
+        shutil.rmtree(old, ignore_errors=True)
+        final.rename(old)
+    tmp.rename(final)
+    shutil.rmtree(old, ignore_errors=True)
+
+
 def windows(fields) -> list[dict]:
     s = fields.get("surface", {})
     return [s[k] for k in sorted(s) if k.startswith("window_")]
