@@ -126,6 +126,71 @@ def render_chute(info: dict, theta: float, run_dir) -> Path:
     return run_dir / "in.chute"
 
 
+def render_wallslide(info: dict, run_dir, theta: float = 20.0) -> Path:
+    """The wall-friction run: a layer of 6 D of grains on a plane of the wall material."""
+    case = info["case"]
+    p, d = case.params, case.derived
+    D = p["grains"]["diameter"]
+    dmax = max(k["diameter"] for k in d["size_classes"])
+    Lx, Ly, depth = 16 * D, 8 * D, 6 * D
+    n = int(C_ESTIMATE * Lx * Ly * depth / d["grain_volume_mean"])
+    ins_h = n * d["grain_volume_mean"] / (0.22 * Lx * Ly)
+    dt = d["timestep"]
+    steps = lambda t: max(int(round(t / dt)), 1)
+    seeds = [next_prime(p["numerics"]["seed"] + 104729)]
+    for _ in range(len(d["size_classes"]) + 1):
+        seeds.append(next_prime(seeds[-1] + 1))
+    classes = d["size_classes"]
+    rolling = p["contact"]["rolling_friction"] > 0
+    values = dict(
+        Lx=Lx, Ly=Ly, Hbox=0.5 * D + ins_h + 2 * D, ins_top=0.5 * D + ins_h + D,
+        ins_bottom=f"{0.6 * dmax:.8g}", n_grains=n, theta=theta,
+        gx=math.sin(math.radians(theta)), gz=-math.cos(math.radians(theta)),
+        density=p["grains"]["density"], youngs_modulus=p["contact"]["youngs_modulus"],
+        poisson_ratio=p["contact"]["poisson_ratio"], restitution=p["contact"]["restitution"],
+        friction=p["contact"]["friction"], wall_friction=p["contact"]["wall_friction"], timestep=dt,
+        skin=0.4 * D, settle_steps=steps(0.25), slide_steps=steps(0.3), thermo_every=steps(0.005),
+        seed=seeds[0], seed2=seeds[1],
+        rolling_model=" rolling_friction cdt" if rolling else "",
+        rolling_property=("fix m5 all property/global coefficientRollingFriction peratomtypepair 2 "
+                          + " ".join([str(p["contact"]["rolling_friction"])] * 4)) if rolling
+        else "# (no rolling friction)",
+        template_fixes="\n".join(
+            f"fix pts{i + 1} all particletemplate/sphere {seeds[2 + i]} atom_type 1 density constant "
+            f"${{rho}} radius constant {k['diameter'] / 2:.9e}" for i, k in enumerate(classes)),
+        n_classes=len(classes), pdd_list=" ".join(f"pts{i + 1} {k['mass_fraction']:.9f}" for i, k in enumerate(classes)),
+    )
+    values = {k: (f"{v:.8g}" if isinstance(v, float) else v) for k, v in values.items()}
+    run_dir = Path(run_dir)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    atomic_write(run_dir / "in.wallslide", _AtTemplate(CHUTE_TEMPLATE.with_name("in.wallslide.tmpl")
+                                                       .read_text()).substitute(values))
+    return run_dir / "in.wallslide"
+
+
+def wall_friction(run_dir, np_=1) -> dict:
+    """Run the wall-slide deck and return the effective grain-wall friction: the ratio of
+    the summed tangential to normal wall force over the second half of the slide."""
+    run_dir = Path(run_dir)
+    cmd = liggghts_command(np_, "in.wallslide", {}, "log.wallslide")
+    p = subprocess.run(cmd, cwd=run_dir, capture_output=True, text=True)
+    if p.returncode != 0 or "WALLSLIDE-DONE" not in p.stdout:
+        raise RunError(f"wall-slide run in {run_dir} failed: {p.stdout[-500:]}")
+    text = p.stdout.split("WALLSLIDE-TILT", 1)[1]
+    rows = []
+    for ln in text.splitlines():
+        parts = ln.split()
+        if len(parts) == 6 and parts[0].isdigit():
+            rows.append([float(v) for v in parts])
+    import numpy as np
+    r = np.array(rows)
+    half = r[len(r) // 2:]
+    ratio = np.abs(half[:, 4]) / np.abs(half[:, 5])
+    return {"mu_w_effective": float(np.mean(ratio)),
+            "mu_w_effective_se": float(np.std(ratio, ddof=1) / np.sqrt(len(ratio))),
+            "theta_deg": 20.0, "samples": int(len(ratio))}
+
+
 def run_chute(run_dir, np_=1, quiet=False) -> Path:
     run_dir = Path(run_dir)
     done = run_dir / "chute.done"

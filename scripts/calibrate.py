@@ -6,7 +6,9 @@ Runs the chute family (dem_cases.chute), measures depth profiles (solid fraction
 velocity, shear rate, pressure and shear stress with kinetic and contact parts, inertia
 number), fits (3.1) for mu_s, mu_2, I0 with uncertainties, measures c0, and derives the
 linearised mu0 = mu_s and chi = (mu_2 - mu_s) / (I0 c0^1/2) of section 3. The angle of
-repose is atan(mu_s) (the arrest angle of thick layers). Writes calibration.json and
+repose is atan(mu_s) (the arrest angle of thick layers); the effective grain-wall
+friction of the smooth front/back walls is measured on a layer sliding down a plane of
+the wall material. Writes calibration.json and
 figures in the output folder; with --write also dem_cases/calibration/<name>.json, the
 committed values that the reports use for every case of the same material.
 """
@@ -59,14 +61,17 @@ def main(argv=None):
     dchi = chi * math.sqrt((math.hypot(fit["mu_2_se"], fit["mu_s_se"]) / (fit["mu_2"] - fit["mu_s"])) ** 2
                            + (fit["I0_se"] / fit["I0"]) ** 2)
     mat = chute.material(info["case"])
+    chute.render_wallslide(info, out / "wallslide")
+    wall = chute.wall_friction(out / "wallslide")
     result = {
         "material": name, "material_from": info["cal"]["material_from"], "material_parameters": mat,
         "command": f"python scripts/calibrate.py {a.calibration} --write   (make calibrate)",
         "inclinations": points, **fit, "c0": c0, "mu0": fit["mu_s"], "chi": chi, "chi_se": dchi,
         "angle_of_repose_deg": math.degrees(math.atan(fit["mu_s"])),
-        "mu_w": mat["contact"]["wall_friction"],
-        "mu_w_note": "grain-wall friction coefficient of the smooth front/back walls as set in the "
-                     "contact model (Coulomb sliding limit); not measured separately",
+        "mu_w": wall["mu_w_effective"], "mu_w_se": wall["mu_w_effective_se"],
+        "mu_w_contact": mat["contact"]["wall_friction"],
+        "mu_w_note": "effective grain-wall friction of the front/back wall material: tangential over "
+                     "normal wall force on a layer sliding down a plane of it at 20 deg",
         "wall_times_s": [json.loads((d / "chute.json").read_text()).get("wall_time") for d in dirs],
     }
     atomic_json(out / "calibration.json", result)
@@ -108,7 +113,8 @@ def main(argv=None):
         atomic_json(ROOT / "dem_cases" / "calibration" / f"{name}.json", result)
     print(f"calibration {name}: mu_s = {fit['mu_s']:.3f} +- {fit['mu_s_se']:.3f}, mu_2 = {fit['mu_2']:.3f} "
           f"+- {fit['mu_2_se']:.3f}, I0 = {fit['I0']:.3f} +- {fit['I0_se']:.3f}, c0 = {c0:.3f}, "
-          f"chi = {chi:.2f} +- {dchi:.2f}; within uncertainty at every inclination: {fit['within_uncertainty']}")
+          f"chi = {chi:.2f} +- {dchi:.2f}; within uncertainty at every inclination: {fit['within_uncertainty']}; "
+          f"effective wall friction {wall['mu_w_effective']:.4f} (contact {mat['contact']['wall_friction']:.4f})")
 
 
 if __name__ == "__main__":

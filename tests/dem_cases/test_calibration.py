@@ -30,4 +30,7 @@ def test_tiny_calibration(tmp_path):
         assert 0.5 < p["phi"] < 0.65
     assert cal["within_uncertainty"]
     assert cal["chi"] > 0 and cal["mu_2"] > cal["mu_s"] > 0.2
+    # grains sliding on the wall plane: tangential / normal force is the contact's Coulomb
+    # coefficient (1 %: a few contacts roll instead of sliding)
+    assert cal["mu_w"] == pytest.approx(cal["mu_w_contact"], rel=0.01)
     assert (out / "mu_I.png").is_file() and (out / "profiles.png").is_file()
