@@ -250,8 +250,14 @@ def write_index(out_dir, fit, figs):
             ("mu0", f"{av['mu0']:.4f} ({av['mu0_source']})"),
             ("chi", f"{av['chi']:.3g} ({av['chi_source']})"),
             ("Q^ (2.35), I_max (3.3)", f"{av['Qhat']:.3f}, {av['I_max']:.3f}"),
+            ("chi fitted to k(x) (for comparison)", f"{av['chi_fitted']:.3g}"),
             ("NRMS q, k", f"{av['nrms_q']:.3f}, {av['nrms_k']:.3f}"),
         ]
+        if "chi_predicted" in av:
+            se = av.get("chi_predicted_se")
+            rows.append(("chi predicted by the calibration vs fitted to k(x)",
+                         f"{av['chi_predicted']:.3g}" + (f" +- {se:.2g}" if se else "") +
+                         f" vs {av['chi_fitted']:.3g}; the model curves use the prediction (no fitted parameter)"))
     else:
         rows.append(("avalanche comparison", html.escape(av.get("status", "not run"))))
     table = "\n".join(f"<tr><th>{html.escape(a)}</th><td>{b}</td></tr>" for a, b in rows)
