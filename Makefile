@@ -14,6 +14,7 @@ CAMPAIGN := $(basename $(notdir $(shell grep -l '^campaign *= *true' dem_cases/c
 MODEL_SRC    := $(wildcard model/*.py)
 ANALYSIS_SRC := $(wildcard analysis/*.py)
 RENDER_SRC   := dem_cases/case.py dem_cases/render.py dem_cases/template/in.silo.tmpl
+CALIBRATIONS := $(wildcard dem_cases/calibration/*.json)
 
 .PHONY: help deps liggghts venv demo run render coarse-grain fit report campaign calibrate test bench figures clean-case
 .SECONDARY:
@@ -63,7 +64,7 @@ runs/%/fields.h5: runs/%/dumps.done $(ANALYSIS_SRC)
 	$(PY) -m analysis.coarse_grain --case runs/$*/case.json --dumps 'runs/$*/dumps/dump.*.bin' \
 	    --outflow runs/$*/outflow.txt -o $@
 
-runs/%/fit.json: runs/%/fields.h5 scripts/fit.py $(MODEL_SRC)
+runs/%/fit.json: runs/%/fields.h5 scripts/fit.py $(MODEL_SRC) $(CALIBRATIONS)
 	$(PY) scripts/fit.py runs/$*
 
 runs/%/report/index.html: runs/%/fit.json scripts/report.py
