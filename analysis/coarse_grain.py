@@ -110,7 +110,7 @@ def _headers(files, columns, allow_partial):
 
 def coarse_grain(case_info, dumps, out, kernel="gaussian", width=None, cell=None,
                  n_windows=4, deep_margin=None, columns=dmp.HARNESS_COLUMNS,
-                 allow_partial_last=False, quiet=False, outflow=None):
+                 allow_partial_last=False, quiet=False, outflow=None, run_info=None):
     p, d = case_info["params"], case_info["derived"]
     g = p["geometry"]
     D = p["grains"]["diameter"]
@@ -278,6 +278,7 @@ def coarse_grain(case_info, dumps, out, kernel="gaussian", width=None, cell=None
                   "geometry": g["orifice"], "case": p["case"]["name"],
                   "case_toml": case_info.get("toml", ""), "params": json.dumps(p),
                   "harness_version": harness_version(),
+                  "liggghts_version": (run_info or {}).get("liggghts_version", "unknown"),
                   "reader": "analysis.dumps (binary .bin)" if files[0].endswith(".bin") else "analysis.dumps (text)",
                   "frames": int(len(heads)), "frames_steady": int(k),
                   "volume_check": total_in_frames},
@@ -351,8 +352,11 @@ def main(argv=None):
     a = ap.parse_args(argv)
     try:
         info = load_case_info(a.case)
+        run_json = Path(a.case).with_name("run.json")   # written by dem_cases.run
+        run_info = json.loads(run_json.read_text()) if run_json.is_file() else None
         res = coarse_grain(info, a.dumps, a.output, a.kernel, a.width, a.cell, a.windows,
-                           allow_partial_last=a.allow_partial_last, outflow=a.outflow)
+                           allow_partial_last=a.allow_partial_last, outflow=a.outflow,
+                           run_info=run_info)
     except (ValueError, dmp.DumpError) as exc:
         sys.exit(f"error: {exc}")
     at = res["attrs"]
