@@ -105,6 +105,20 @@ def steady_window(params, fill, atoms):
     return clear & drawn
 
 
+def outflow_checks(params, fill, outflow):
+    """Outflow rate (kg/s) and R^2 of the metered mass against time over the steady window,
+    and the window (s); outflow rows as in outflow.txt."""
+    t_, m_ = outflow[:, 0], outflow[:, 2]
+    sel = steady_window(params, fill, outflow[:, 4])
+    r2 = mdot = float("nan")
+    if sel.sum() >= 3 and np.ptp(m_[sel]) > 0:
+        coef = np.polyfit(t_[sel], m_[sel], 1)
+        mdot = float(coef[0])
+        r2 = float(1 - np.var(m_[sel] - np.polyval(coef, t_[sel])) / np.var(m_[sel]))
+    win = [float(t_[sel][0]), float(t_[sel][-1])] if sel.any() else None
+    return mdot, r2, win
+
+
 class Runner:
     def __init__(self, run_dir, np_: int = 1, quiet: bool = False):
         self.dir = Path(run_dir).resolve()
@@ -214,16 +228,7 @@ class Runner:
         np.savetxt(self.dir / "outflow.tmp", outflow, fmt="%.10g",
                    header="time_s time_since_open_s metered_mass_kg metered_count atoms")
         os.replace(self.dir / "outflow.tmp", self.dir / "outflow.txt")
-        # steady outflow: metered mass linear in time over the steady window, after the
-        # transient (drawdown of drain.transient_widths x L) and while the surface stays
-        # clear of the orifice (mean height H >= b + L/4, see steady_window)
-        t_, m_ = outflow[:, 0], outflow[:, 2]
-        sel = steady_window(self.params, fill, rows[:, 2])
-        r2 = mdot = float("nan")
-        if sel.sum() >= 3 and np.ptp(m_[sel]) > 0:
-            coef = np.polyfit(t_[sel], m_[sel], 1)
-            mdot = float(coef[0])
-            r2 = float(1 - np.var(m_[sel] - np.polyval(coef, t_[sel])) / np.var(m_[sel]))
+        mdot, r2, win = outflow_checks(self.params, fill, outflow)
         version = re.search(r"LIGGGHTS \(Version ([^,]+)", out)
         steps_run = int(rows[-1, 0]) - s0
         info = {"liggghts_version": version.group(1) if version else "unknown", "np": self.np,
@@ -234,7 +239,7 @@ class Runner:
                 "end_step": int(rows[-1, 0]), "grains_left": int(rows[-1, 2]),
                 "resumed_from": s0 if restarts else None, "density": rho,
                 "outflow_rate_kg_s": mdot, "outflow_linearity_R2": r2,
-                "steady_window_s": [float(t_[sel][0]), float(t_[sel][-1])] if sel.any() else None,
+                "steady_window_s": win,
                 "settled_solid_fraction": fill["solid_fraction"],
                 "max_overlap_over_D_settled": fill["max_overlap_over_D"]}
         atomic_write(self.dir / "run.json", json.dumps(info, indent=2))
@@ -346,7 +351,13 @@ class Runner:
             self.clean()
             atomic_write(stamp, self.deck_hash() + "\n")
         if (self.dir / "dumps.done").exists():
-            # same deck as the complete run: nothing to redo; mark it current for make
+            # same deck as the complete run: nothing to redo; refresh the outflow checks
+            # (cheap, from outflow.txt) and mark the run current for make
+            info = json.loads((self.dir / "run.json").read_text())
+            fill = json.loads((self.dir / "fill.json").read_text())
+            mdot, r2, win = outflow_checks(self.params, fill, np.loadtxt(self.dir / "outflow.txt", ndmin=2))
+            info.update(outflow_rate_kg_s=mdot, outflow_linearity_R2=r2, steady_window_s=win)
+            atomic_write(self.dir / "run.json", json.dumps(info, indent=2))
             os.utime(self.dir / "dumps.done")
             self.say(f"{self.dir.name}: already complete for this deck (dumps.done)")
             return
