@@ -131,19 +131,25 @@ def main(argv=None):
                            beverloo_k_stderr=float(np.sqrt(cov[1, 1])) if np.isfinite(cov[1, 1]) else None)
         except RuntimeError:
             C = k = float("nan")
-        fig, ax = plt.subplots(figsize=(4.2, 3.4))
+        fig, ax = plt.subplots(figsize=(4.4, 3.4))
         xx = np.clip(bvals - k * Dv, 0, None) ** 1.5 if np.isfinite(k) else bvals ** 1.5
-        ax.plot(xx * 1e6, Qm * 1e6, "ko", label="DEM (meter)")
+        Bs = np.array([f["B"] for f in side])
+        for Bv in np.unique(Bs):
+            sel = Bs == Bv
+            ax.plot(xx[sel] * 1e3 ** 1.5, Qm[sel] * 1e6, "o", label=f"DEM, B = {Bv * 1e3:.0f} mm")
         if np.isfinite(k):
             s = np.linspace(0, xx.max() * 1.1, 10)
-            ax.plot(s * 1e6, C * np.sqrt(9.81) * s * 1e6, "b-", label=f"C = {C:.3f}, k = {k:.2f}")
-        ax.set_xlabel(r"$(b - kD)^{3/2}$ (mm$^{3/2}$ x 1e-3)")
+            ax.plot(s * 1e3 ** 1.5, C * np.sqrt(9.81) * s * 1e6, "k-",
+                    label=f"C g^1/2 (b - kD)^3/2: C = {C:.3f}, k = {k:.2f}")
+        ax.set_xlabel(r"$(b - kD)^{3/2}$ (mm$^{3/2}$)")
         ax.set_ylabel(r"$Q$ (mm$^2$/s)")
         ax.set_title("Outflow against the Beverloo-type law")
         ax.legend(fontsize=7)
         save_figure(fig, tmp / "beverloo.png")
         figs.append(("beverloo.png", "Metered outflow per unit gap against (b - k D)^(3/2) with C and "
-                     "k fitted: a Beverloo-type law for the side orifice."))
+                     "k fitted: a Beverloo-type law for the side orifice. At one opening the discharge "
+                     "per unit gap still grows with the gap B (wall friction), which this law does not "
+                     "carry."))
     # table
     rows = []
     for f in fits:
