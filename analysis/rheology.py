@@ -133,6 +133,7 @@ def fit_mu_i(points) -> dict:
     err = np.sqrt(np.diag(pcov))
     resid = (mu - mu_i(I, *popt)) / sig
     return {"mu_s": float(popt[0]), "mu_2": float(popt[1]), "I0": float(popt[2]),
+            "covariance": pcov.tolist(),
             "mu_s_se": float(err[0]), "mu_2_se": float(err[1]), "I0_se": float(err[2]),
             "residual_over_sigma": resid.tolist(), "sigma": sig.tolist(),
             "within_uncertainty": bool(np.all(np.abs(resid) <= 2.0))}

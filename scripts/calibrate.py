@@ -57,9 +57,10 @@ def main(argv=None):
     fit = rheology.fit_mu_i(points)
     c0 = float(np.mean([p["phi"] for p in points if p["flowing"]]))
     chi = scales.chi_from_mu_i(fit["mu_s"], fit["mu_2"], fit["I0"], c0)
-    # uncertainty of chi by propagating the fit's (independent) standard errors
-    dchi = chi * math.sqrt((math.hypot(fit["mu_2_se"], fit["mu_s_se"]) / (fit["mu_2"] - fit["mu_s"])) ** 2
-                           + (fit["I0_se"] / fit["I0"]) ** 2)
+    # uncertainty of chi = (mu_2 - mu_s) / (I0 c0^1/2) from the fit's full covariance (mu_2
+    # and I0 are strongly correlated when the inclinations stay in the near-linear range)
+    grad = np.array([-1.0, 1.0, -(fit["mu_2"] - fit["mu_s"]) / fit["I0"]]) / (fit["I0"] * math.sqrt(c0))
+    dchi = float(math.sqrt(max(grad @ np.array(fit["covariance"]) @ grad, 0.0)))
     mat = chute.material(info["case"])
     chute.render_wallslide(info, out / "wallslide")
     wall = chute.wall_friction(out / "wallslide")
