@@ -146,7 +146,9 @@ def bench_dem(steps):
             Runner(base, 2).fill()
     fill = json.loads((base / "fill.json").read_text())
     res = {}
-    for np_ in (1, 2):
+    # alternate 1, 2, 1, 2 ranks and keep the faster of each: drifts of the machine's
+    # speed within the run then hit both sides of the ratio
+    for np_ in (1, 2, 1, 2):
         for f in (base / "dumps").glob("dump.*.bin"):
             f.unlink()
         for f in (base / "restart").glob("drain.*"):
@@ -162,6 +164,8 @@ def bench_dem(steps):
         loops, outp = _loop_stats(p.stdout)
         loop_t = sum(t for t, _, _ in loops)
         psteps = sum(s * n for _, s, n in loops)
+        if np_ in res and res[np_]["particle_steps_per_s"] >= psteps / loop_t:
+            continue
         res[np_] = {"loop_s": loop_t, "wall_s": wall, "particle_steps": psteps,
                     "particle_steps_per_s": psteps / loop_t,
                     "output_share": float(np.average(outp, weights=[t for t, _, _ in loops]) / 100) if outp else None}
