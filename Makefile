@@ -25,7 +25,7 @@ help:  ## list the targets
 	@echo "make test                 run the test suite (includes one real LIGGGHTS run of ci-tiny)"
 	@echo "make run CASE=name NP=2   DEM run of one case (resumes after an interruption)"
 	@echo "make report CASE=name     coarse-grain, fit and report one case"
-	@echo "make campaign [-j2]       every campaign case and reports/campaign/"
+	@echo "make campaign             every campaign case and reports/campaign/ (or make -j2 campaign NP=1)"
 	@echo "make bench                benchmarks (speed-ups and throughputs measured in one run)"
 	@echo "make figures              model figures (paper figures 2 and 4) in reports/model/"
 	@echo "make calibrate            mu(I) calibration of the material (writes dem_cases/calibration/glass.json)"
@@ -84,8 +84,9 @@ demo: deps
 reports/campaign/index.html: $(foreach c,$(CAMPAIGN),runs/$(c)/fit.json) scripts/campaign.py
 	$(PY) scripts/campaign.py $(foreach c,$(CAMPAIGN),runs/$(c)) -o reports/campaign
 
+# with -jN give each run 1 rank (make -j2 campaign NP=1): N runs then share the cores
 campaign: deps
-	@$(MAKE) --no-print-directory NP=$(if $(filter -j%,$(MAKEFLAGS)),1,$(NP)) reports/campaign/index.html
+	@$(MAKE) --no-print-directory NP=$(NP) reports/campaign/index.html
 	@echo "campaign report: reports/campaign/index.html"
 
 # ----------------------------------------------------------------- calibration
