@@ -76,6 +76,22 @@ def material(case) -> dict:
             "timestep_fraction": case.params["numerics"]["timestep_fraction"]}
 
 
+def _grain_templates(case, seed_offset: int) -> dict:
+    """Seeds (primes) and the particle-template and size-distribution fixes of the
+    case's grain-size classes, as the deck templates expect them."""
+    p, classes = case.params, case.derived["size_classes"]
+    seeds = [next_prime(p["numerics"]["seed"] + seed_offset)]
+    for _ in range(len(classes) + 1):
+        seeds.append(next_prime(seeds[-1] + 1))
+    return dict(
+        seed=seeds[0], seed2=seeds[1],
+        template_fixes="\n".join(
+            f"fix pts{i + 1} all particletemplate/sphere {seeds[2 + i]} atom_type 1 density constant "
+            f"${{rho}} radius constant {k['diameter'] / 2:.9e}" for i, k in enumerate(classes)),
+        n_classes=len(classes),
+        pdd_list=" ".join(f"pts{i + 1} {k['mass_fraction']:.9f}" for i, k in enumerate(classes)))
+
+
 def render_chute(info: dict, theta: float, run_dir) -> Path:
     c, case = info["cal"], info["case"]
     p, d = case.params, case.derived
@@ -89,10 +105,6 @@ def render_chute(info: dict, theta: float, run_dir) -> Path:
     dt = d["timestep"]
     steps = lambda t: max(int(round(t / dt)), 1)
     dump_every = steps(c["dump_interval"])
-    seeds = [next_prime(p["numerics"]["seed"] + 7919)]
-    for _ in range(len(d["size_classes"]) + 1):
-        seeds.append(next_prime(seeds[-1] + 1))
-    classes = d["size_classes"]
     rolling = p["contact"]["rolling_friction"] > 0
     values = dict(
         Lx=Lx, Ly=Ly, Hbox=0.5 * D + ins_h + 2 * D, zbase=zbase, ins_top=0.5 * D + ins_h + D,
@@ -104,14 +116,11 @@ def render_chute(info: dict, theta: float, run_dir) -> Path:
         timestep_fraction=p["numerics"]["timestep_fraction"], skin=0.4 * D,
         settle_steps=steps(c["settle"]), spinup_steps=steps(c["spinup"]),
         sample_steps=dump_every * max(int(round(c["sample"] / c["dump_interval"])), 1),
-        dump_every=dump_every, thermo_every=dump_every, seed=seeds[0], seed2=seeds[1],
+        dump_every=dump_every, thermo_every=dump_every,
         rolling_model=" rolling_friction cdt" if rolling else "",
         rolling_property=("fix m5 all property/global coefficientRollingFriction peratomtypepair 1 "
                           f"{p['contact']['rolling_friction']}") if rolling else "# (no rolling friction)",
-        template_fixes="\n".join(
-            f"fix pts{i + 1} all particletemplate/sphere {seeds[2 + i]} atom_type 1 density constant "
-            f"${{rho}} radius constant {k['diameter'] / 2:.9e}" for i, k in enumerate(classes)),
-        n_classes=len(classes), pdd_list=" ".join(f"pts{i + 1} {k['mass_fraction']:.9f}" for i, k in enumerate(classes)),
+        **_grain_templates(case, 7919),
     )
     values = {k: (f"{v:.8g}" if isinstance(v, float) else v) for k, v in values.items()}
     run_dir = Path(run_dir)
@@ -137,10 +146,6 @@ def render_wallslide(info: dict, run_dir, theta: float = 20.0) -> Path:
     ins_h = n * d["grain_volume_mean"] / (0.22 * Lx * Ly)
     dt = d["timestep"]
     steps = lambda t: max(int(round(t / dt)), 1)
-    seeds = [next_prime(p["numerics"]["seed"] + 104729)]
-    for _ in range(len(d["size_classes"]) + 1):
-        seeds.append(next_prime(seeds[-1] + 1))
-    classes = d["size_classes"]
     rolling = p["contact"]["rolling_friction"] > 0
     values = dict(
         Lx=Lx, Ly=Ly, Hbox=0.5 * D + ins_h + 2 * D, ins_top=0.5 * D + ins_h + D,
@@ -150,15 +155,11 @@ def render_wallslide(info: dict, run_dir, theta: float = 20.0) -> Path:
         poisson_ratio=p["contact"]["poisson_ratio"], restitution=p["contact"]["restitution"],
         friction=p["contact"]["friction"], wall_friction=p["contact"]["wall_friction"], timestep=dt,
         skin=0.4 * D, settle_steps=steps(0.25), slide_steps=steps(0.3), thermo_every=steps(0.005),
-        seed=seeds[0], seed2=seeds[1],
         rolling_model=" rolling_friction cdt" if rolling else "",
         rolling_property=("fix m5 all property/global coefficientRollingFriction peratomtypepair 2 "
                           + " ".join([str(p["contact"]["rolling_friction"])] * 4)) if rolling
         else "# (no rolling friction)",
-        template_fixes="\n".join(
-            f"fix pts{i + 1} all particletemplate/sphere {seeds[2 + i]} atom_type 1 density constant "
-            f"${{rho}} radius constant {k['diameter'] / 2:.9e}" for i, k in enumerate(classes)),
-        n_classes=len(classes), pdd_list=" ".join(f"pts{i + 1} {k['mass_fraction']:.9f}" for i, k in enumerate(classes)),
+        **_grain_templates(case, 104729),
     )
     values = {k: (f"{v:.8g}" if isinstance(v, float) else v) for k, v in values.items()}
     run_dir = Path(run_dir)
