@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
 import subprocess
 import sys
@@ -242,7 +241,6 @@ def coarse_grain(case_info, dumps, out, kernel="gaussian", width=None, cell=None
                 q_meter *= 0.5
     # descending windows
     surf = []
-    U0 = W0 = None
     for wi, acc in enumerate(wins):
         if not win_frames[wi]:
             continue

@@ -24,8 +24,7 @@ def streamfunction(X, Z, U, W, Q):
     x_face = X[0] - 0.5 * (X[1] - X[0])
     xs = np.concatenate([[x_face], X])
     Wext = np.concatenate([Wz[:, :1], Wz], axis=1)
-    psi_w = -Q - cumulative_trapezoid(Wext, xs, axis=1)[:, :]
-    psi_w = psi_w[:, :]  # (nz, nx): values at the centres
+    psi_w = -Q - cumulative_trapezoid(Wext, xs, axis=1)   # (nz, nx): at the centres
     psi_u = psi_w[:1, :] + cumulative_trapezoid(Uz, Z, axis=0, initial=0.0)
     psi = 0.5 * (psi_w + psi_u)
     return np.where(np.isfinite(U) & np.isfinite(W), psi, np.nan), psi_w, psi_u

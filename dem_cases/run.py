@@ -30,6 +30,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .render import atomic_write
+
 THERMO_COLS = ["step", "time", "atoms", "ke", "rke", "meter_mass", "meter_count",
                "catch_mass", "catch_count", "zmax", "cpu"]
 
@@ -37,11 +39,6 @@ THERMO_COLS = ["step", "time", "atoms", "ke", "rke", "meter_mass", "meter_count"
 class RunError(RuntimeError):
     pass
 
-
-def atomic_write(path: Path, text: str):
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
 
 
 def liggghts_command(np_: int, deck: str, variables: dict, log: str) -> list[str]:

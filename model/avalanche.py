@@ -11,8 +11,8 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.integrate import cumulative_trapezoid, solve_ivp, trapezoid
-from scipy.interpolate import CubicSpline
+from scipy.integrate import cumulative_trapezoid, trapezoid
+from scipy.interpolate import CubicHermiteSpline, CubicSpline
 
 from . import kinematic
 
@@ -182,7 +182,6 @@ def solve_layer(xhat, qhat, Qhat, dqhat=None, n_march=1200) -> LayerSolution:
         qf, dqf = spl, spl.derivative()
     else:
         dq_ = np.asarray(dqhat, dtype=float)
-        from scipy.interpolate import CubicHermiteSpline
         spl = CubicHermiteSpline(x, q, dq_)
         qf, dqf = spl, spl.derivative()
     x0, x1 = x[0], x[-1]

@@ -14,7 +14,6 @@ import argparse
 import html
 import json
 import math
-import os
 import shutil
 from pathlib import Path
 

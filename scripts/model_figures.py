@@ -11,7 +11,6 @@ frame (c), for the paper's run 3 parameters.
 from __future__ import annotations
 
 import math
-import os
 import sys
 from pathlib import Path
 
@@ -21,7 +20,7 @@ matplotlib.use("agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from silo_io import ROOT, save_figure  # noqa: E402,F401
+from silo_io import save_figure  # noqa: E402  (importing silo_io puts the project root on sys.path)
 
 from model import avalanche, kinematic  # noqa: E402
 

@@ -4,7 +4,7 @@ import math
 import pytest
 
 from dem_cases.case import CaseError, parse_case, rayleigh_time
-from dem_cases.render import deck_text, geometry, next_prime, render
+from dem_cases.render import geometry, next_prime, render
 
 BASE = """
 [case]

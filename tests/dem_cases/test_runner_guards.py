@@ -1,5 +1,4 @@
 """The runner's guards: lost grains, jams, LIGGGHTS errors, bad arguments."""
-import json
 import shutil
 
 import pytest
@@ -32,7 +31,7 @@ def test_grains_lost_elsewhere_stop_the_run(runner):
 
 def test_jam_stops_the_run(runner):
     window = runner.params["numerics"]["jam_window"]
-    with pytest.raises(RunError, match="jam: no grain left through the orifice") as exc:
+    with pytest.raises(RunError, match="jam: no grain left through the orifice"):
         for i in range(100):
             r = row(i, 0.2 + 0.01 * i, 990, 10)            # nothing leaves any more
             runner._check_row(r)
