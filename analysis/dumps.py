@@ -20,7 +20,9 @@ reports the refusal as a ``DumpError``.
 from __future__ import annotations
 
 import glob
+import mmap
 import os
+import re
 import struct
 from dataclasses import dataclass
 from pathlib import Path
@@ -91,12 +93,25 @@ def _parse_floats(body: bytes, ncol: int, natoms: int = 0) -> np.ndarray:
         return np.array(out)
 
 
+_NONSPACE = re.compile(rb"\S")
+
+
 def _text_frames(path: str, allow_partial: bool) -> Iterator[Frame]:
-    raw = Path(path).read_bytes()
+    # memory-mapped: a many-frame file is paged in frame by frame, never held whole
+    with open(path, "rb") as fh:
+        if os.fstat(fh.fileno()).st_size == 0:
+            return
+        with mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ) as raw:
+            yield from _text_frames_of(raw, path, allow_partial)
+
+
+def _text_frames_of(raw, path: str, allow_partial: bool) -> Iterator[Frame]:
     pos, index, n = 0, 0, len(raw)
     while pos < n:
-        if raw[pos:].strip() == b"":
+        m = _NONSPACE.search(raw, pos)
+        if m is None:                 # only whitespace left
             return
+        pos = m.start()
         try:
             start = pos
             def line():

@@ -92,3 +92,20 @@ def test_empty_glob_and_missing_column(tmp_path, frames):
     f = next(dumps.read_frames(tmp_path / "novel.txt"))
     with pytest.raises(dumps.DumpError, match="no column 'vx'"):
         f["vx"]
+
+
+def test_text_blank_tail_empty_file_and_one_frame_per_file(tmp_path, frames):
+    # trailing blank lines end the file cleanly; an empty file (a dump just created) has
+    # no frames; one file per frame reads the same as one file holding them all
+    write_text(tmp_path / "all.txt", frames)
+    with open(tmp_path / "all.txt", "a") as fh:
+        fh.write("\n\n   \n")
+    (tmp_path / "empty.txt").write_bytes(b"")
+    for s, d in frames:
+        write_text(tmp_path / f"dump.{s}.txt", [(s, d)])
+    whole = list(dumps.read_frames(tmp_path / "all.txt"))
+    split = list(dumps.read_frames(str(tmp_path / "dump.*.txt")))
+    assert list(dumps.read_frames(tmp_path / "empty.txt")) == []
+    assert [f.step for f in whole] == [f.step for f in split] == [s for s, _ in frames]
+    for a, b in zip(whole, split):
+        assert np.array_equal(a.data, b.data)
