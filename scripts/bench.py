@@ -9,7 +9,8 @@
   2.5e6 (text), 1e7 (binary) on one core, binary >= 20x MDAnalysis; peak memory of a
   streamed coarse-graining of 1e8 records, target < 1 GB.
 - DEM: particle-steps per second per core on the demo case with 1 and 2 MPI ranks, the
-  speed-up (target >= 1.85x) and the share of the run spent writing dumps (< 5 %).
+  speed-up (target >= 1.85x; the fastest of 5 alternating runs on each side) and the share
+  of the run spent writing dumps (< 5 %).
 Writes bench/out/results.json.
 """
 from __future__ import annotations
@@ -127,7 +128,7 @@ def _loop_stats(log_text):
     return loops, outp
 
 
-def bench_dem(steps):
+def bench_dem(steps, reps):
     import shutil
     from dem_cases.case import load_case
     from dem_cases.render import render
@@ -143,10 +144,12 @@ def bench_dem(steps):
         else:
             Runner(base, 2).fill()
     fill = json.loads((base / "fill.json").read_text())
-    res = {}
-    # alternate 1, 2, 1, 2 ranks and keep the faster of each: drifts of the machine's
-    # speed within the run then hit both sides of the ratio
-    for np_ in (1, 2, 1, 2):
+    res, rates = {}, {1: [], 2: []}
+    # alternate 1, 2, 1, 2, ... ranks and keep the fastest run of each: the machine's speed
+    # drifts by tens of per cent over minutes, and any drift or a background process only
+    # ever slows a run down, so the fastest of several alternating runs is the cleanest
+    # estimate of each side of the ratio
+    for np_ in (1, 2) * reps:
         for f in (base / "dumps").glob("dump.*.bin"):
             f.unlink()
         for f in (base / "restart").glob("drain.*"):
@@ -162,16 +165,22 @@ def bench_dem(steps):
         loops, outp = _loop_stats(p.stdout)
         loop_t = sum(t for t, _, _ in loops)
         psteps = sum(s * n for _, s, n in loops)
+        rates[np_].append(psteps / loop_t)
+        print(f"  DEM {np_} rank(s): {psteps / loop_t:.3g} particle-steps/s", flush=True)
         if np_ in res and res[np_]["particle_steps_per_s"] >= psteps / loop_t:
             continue
         res[np_] = {"loop_s": loop_t, "wall_s": wall, "particle_steps": psteps,
                     "particle_steps_per_s": psteps / loop_t,
                     "output_share": float(np.average(outp, weights=[t for t, _, _ in loops]) / 100) if outp else None}
     speedup = res[2]["particle_steps_per_s"] / res[1]["particle_steps_per_s"]
-    return {"steps": steps, "grains": fill["atoms"],
+    # the ratio of each 2-rank run to the 1-rank run just before it, as a spread
+    pairs = [b / a for a, b in zip(rates[1], rates[2])]
+    return {"steps": steps, "grains": fill["atoms"], "repeats": reps,
             "one_rank_particle_steps_per_s": res[1]["particle_steps_per_s"],
             "two_ranks_particle_steps_per_s_per_core": res[2]["particle_steps_per_s"] / 2,
+            "one_rank_runs": rates[1], "two_rank_runs": rates[2],
             "speedup_2_over_1": speedup, "speedup_target": 1.85, "speedup_ratio": speedup / 1.85,
+            "speedup_adjacent_pairs_min_max": [min(pairs), max(pairs)],
             "output_share_1_rank": res[1]["output_share"], "output_share_2_ranks": res[2]["output_share"],
             "output_target": 0.05}
 
@@ -195,11 +204,12 @@ def main():
     if not a.skip_dem:
         import shutil as _sh
         if _sh.which("liggghts"):
-            d = results["dem"] = bench_dem(4000 if a.quick else 20000)
+            d = results["dem"] = bench_dem(2000 if a.quick else 6000, 2 if a.quick else 5)
             print(f"DEM demo case ({d['grains']} grains, {d['steps']} steps): 1 rank "
                   f"{d['one_rank_particle_steps_per_s']:.3g} particle-steps/s; 2 ranks "
                   f"{d['two_ranks_particle_steps_per_s_per_core']:.3g} per core; speed-up "
-                  f"{d['speedup_2_over_1']:.2f}x (target 1.85x); dump share {d['output_share_2_ranks']:.1%} "
+                  f"{d['speedup_2_over_1']:.2f}x (target 1.85x; fastest of {d['repeats']} alternating runs each, "
+                  f"adjacent pairs {d['speedup_adjacent_pairs_min_max'][0]:.2f}-{d['speedup_adjacent_pairs_min_max'][1]:.2f}x); dump share {d['output_share_2_ranks']:.1%} "
                   f"(target < 5 %)")
     atomic_json(OUT / "results.json", results)
     print(f"results: {OUT / 'results.json'}")

@@ -96,8 +96,25 @@ def test_resume_after_kill(tiny_run, tmp_path):
         b = (d / "dumps" / name).read_bytes()
         if int(name.split(".")[1]) <= s0:
             assert a == b                       # frames before the restart: identical
+    # After the restart the trajectories part bit by bit: LIGGGHTS rebuilds its neighbour
+    # lists in another order and a dense granular flow amplifies round-off within a few
+    # milliseconds. What must carry over is the flow: the grains left in the last frame
+    # agree to within 10 % of those discharged after the restart (4 % measured; the
+    # discharge of a 7 D orifice fluctuates by a few per cent over 0.4 s).
+    end = last_name(ref)
+    discharged = natoms(tiny_run, f"dump.{s0}.bin") - natoms(tiny_run, end)
+    assert abs(natoms(d, end) - natoms(tiny_run, end)) <= 0.1 * discharged
     th = np.loadtxt(d / "thermo.txt")
     assert (np.diff(th[:, 0]) > 0).all()       # thermo history without repeats
+
+
+def last_name(names):
+    return max(names, key=lambda n: int(n.split(".")[1]))
+
+
+def natoms(run, name):
+    import analysis.dumps as dm
+    return next(dm.read_frames([str(run / "dumps" / name)])).natoms
 
 
 def test_pipeline_on_ci_tiny(tiny_run):
