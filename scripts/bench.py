@@ -128,15 +128,15 @@ def _loop_stats(log_text):
     return loops, outp
 
 
-def bench_dem(steps, reps):
+def bench_dem(steps, reps, case="demo"):
     import shutil
     from dem_cases.case import load_case
     from dem_cases.render import render
     from dem_cases.run import Runner, liggghts_command
-    base = OUT / "dem"
+    base = OUT / ("dem" if case == "demo" else f"dem-{case}")
     if not (base / "fill.json").is_file():
-        render(load_case(ROOT / "dem_cases/cases/demo.toml"), base)
-        demo = ROOT / "runs" / "demo"
+        render(load_case(ROOT / f"dem_cases/cases/{case}.toml"), base)
+        demo = ROOT / "runs" / case
         if (demo / "fill.json").is_file() and (demo / "in.silo").read_text() == (base / "in.silo").read_text():
             # reuse the demo's settled bed (same deck): the benchmark times the drain only
             shutil.copy(demo / "restart" / "filled.restart", base / "restart" / "filled.restart")
@@ -189,30 +189,39 @@ def main():
     ap = argparse.ArgumentParser(description="Benchmarks of the harness")
     ap.add_argument("--quick", action="store_true", help="smaller sizes (a smoke run)")
     ap.add_argument("--skip-dem", action="store_true")
+    ap.add_argument("--dem-case", default="demo",
+                    help="case of the DEM benchmark (default demo, the case of the target)")
+    ap.add_argument("--dem-only", action="store_true", help="only the DEM benchmark")
     a = ap.parse_args()
-    results = {"model": bench_model()}
-    m = results["model"]
+    results = {}
+    if not a.dem_only:
+        bench_non_dem(results, a.quick)
+    if not a.skip_dem:
+        import shutil as _sh
+        if _sh.which("liggghts"):
+            d = results["dem"] = bench_dem(2000 if a.quick else 6000, 2 if a.quick else 5, a.dem_case)
+            print(f"DEM {a.dem_case} case ({d['grains']} grains, {d['steps']} steps): 1 rank "
+                  f"{d['one_rank_particle_steps_per_s']:.3g} particle-steps/s; 2 ranks "
+                  f"{d['two_ranks_particle_steps_per_s_per_core']:.3g} per core; speed-up "
+                  f"{d['speedup_2_over_1']:.2f}x (target 1.85x; fastest of {d['repeats']} alternating runs each, "
+                  f"adjacent pairs {d['speedup_adjacent_pairs_min_max'][0]:.2f}-{d['speedup_adjacent_pairs_min_max'][1]:.2f}x); dump share {d['output_share_2_ranks']:.1%} "
+                  f"(target < 5 %)")
+    name = "results.json" if a.dem_case == "demo" and not a.dem_only else f"results-{a.dem_case}.json"
+    atomic_json(OUT / name, results)
+    print(f"results: {OUT / name}")
+
+
+def bench_non_dem(results, quick):
+    results["model"] = m = bench_model()
     print(f"model: layer solution {m['layer_solution_s'] * 1e3:.1f} ms (target 50 ms, ratio {m['layer_ratio']:.1f}x); "
           f"max_current x1000 {m['max_current_1000_s'] * 1e3:.1f} ms (target 100 ms, ratio {m['max_current_ratio']:.1f}x)")
-    r = results["readers"] = bench_readers(a.quick)
+    r = results["readers"] = bench_readers(quick)
     print(f"readers ({r['records']} records, read + bin): text {r['text_records_per_s']:.3g}/s "
           f"(target 2.5e6, ratio {r['text_ratio']:.2f}); binary {r['binary_records_per_s']:.3g}/s "
           f"(target 1e7, ratio {r['binary_ratio']:.2f}); MDAnalysis {r['mdanalysis_records_per_s']:.3g}/s; "
           f"binary/MDAnalysis {r['binary_over_mdanalysis']:.0f}x (target 20x)")
     print(f"streaming {r['stream_records']:.2g} records: peak RSS {r['stream_peak_rss_MB']:.0f} MB "
           f"(target < 1024 MB) in {r['stream_seconds']:.0f} s")
-    if not a.skip_dem:
-        import shutil as _sh
-        if _sh.which("liggghts"):
-            d = results["dem"] = bench_dem(2000 if a.quick else 6000, 2 if a.quick else 5)
-            print(f"DEM demo case ({d['grains']} grains, {d['steps']} steps): 1 rank "
-                  f"{d['one_rank_particle_steps_per_s']:.3g} particle-steps/s; 2 ranks "
-                  f"{d['two_ranks_particle_steps_per_s_per_core']:.3g} per core; speed-up "
-                  f"{d['speedup_2_over_1']:.2f}x (target 1.85x; fastest of {d['repeats']} alternating runs each, "
-                  f"adjacent pairs {d['speedup_adjacent_pairs_min_max'][0]:.2f}-{d['speedup_adjacent_pairs_min_max'][1]:.2f}x); dump share {d['output_share_2_ranks']:.1%} "
-                  f"(target < 5 %)")
-    atomic_json(OUT / "results.json", results)
-    print(f"results: {OUT / 'results.json'}")
 
 
 if __name__ == "__main__":

@@ -113,3 +113,24 @@ def test_bad_input(tmp_path, rng):
     with pytest.raises(ValueError, match="kernel = 'tophat'"):
         cg.coarse_grain(case_info(), str(tmp_path / "ok.bin"), tmp_path / "o.h5", kernel="tophat")
     assert not (tmp_path / "o.h5").exists()   # nothing written that looks complete
+
+
+def test_missing_columns(tmp_path, rng):
+    """x, z, vx and vz are required (a clear error before any binning); without a radius
+    column every grain gets the case's diameter. The synthetic grains all have radius D/2,
+    so the fields with and without the column are the same numbers."""
+    frames = make_frames(rng, n_frames=4)
+    assert all((d[:, 8] == 0.0005).all() for _, d in frames)
+    cols = ("id", "type", "x", "y", "z", "vx", "vy", "vz")
+    write_text(tmp_path / "norad.txt", [(s, d[:, :8]) for s, d in frames], columns=cols)
+    write_text(tmp_path / "full.txt", frames)
+    a = cg.coarse_grain(case_info(), str(tmp_path / "norad.txt"), tmp_path / "a.h5", quiet=True)
+    b = cg.coarse_grain(case_info(), str(tmp_path / "full.txt"), tmp_path / "f.h5", quiet=True)
+    assert np.array_equal(a["deep"]["phi"], b["deep"]["phi"], equal_nan=True)
+    assert np.nanmax(a["deep"]["phi"]) > 0.3
+    novz = ("id", "type", "x", "y", "z", "vx", "vy", "radius")
+    write_text(tmp_path / "novz.txt", [(s, d[:, [0, 1, 2, 3, 4, 5, 6, 8]]) for s, d in frames],
+               columns=novz)
+    with pytest.raises(cg.dmp.DumpError, match="no column 'vz'"):
+        cg.coarse_grain(case_info(), str(tmp_path / "novz.txt"), tmp_path / "b.h5", quiet=True)
+    assert not (tmp_path / "b.h5").exists()
