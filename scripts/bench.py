@@ -9,8 +9,8 @@
   2.5e6 (text), 1e7 (binary) on one core, binary >= 20x MDAnalysis; peak memory of a
   streamed coarse-graining of 1e8 records, target < 1 GB.
 - DEM: particle-steps per second per core on the demo case with 1 and 2 MPI ranks, the
-  speed-up (target >= 1.85x; the fastest of 5 alternating runs on each side) and the share
-  of the run spent writing dumps (< 5 %).
+  speed-up (target >= 1.85x; the fastest of 10 alternating runs on each side) at the start
+  of the drain and half-way through it, and the share of the run spent writing dumps (< 5 %).
 Writes bench/out/results.json.
 """
 from __future__ import annotations
@@ -124,65 +124,106 @@ print(n, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
 def _loop_stats(log_text):
     loops = [(float(a), int(b), int(c)) for a, b, c in
              re.findall(r"Loop time of (\S+) on \d+ procs for (\d+) steps with (\d+) atoms", log_text)]
-    outp = [float(x) for x in re.findall(r"Outpt\s+time \(%\) = \S+ \((\S+)\)", log_text)]
+    outp = [float(x) for x in re.findall(r"Outpt\s+time \(%\) = (\S+) \(", log_text)]
     return loops, outp
 
 
-def bench_dem(steps, reps, case="demo"):
+def _output_share(base, outp, loop_t, steps):
+    """Time spent writing one dump frame over the run time between two frames (the dump
+    interval of the case): the share of a production run spent on output."""
+    frames = len(list((base / "dumps").glob("dump.*.bin")))
+    if not frames or not outp:
+        return None
+    every = json.loads((base / "case.json").read_text())["derived"]["dump_every"]
+    return sum(outp) / frames / (loop_t / steps * every)
+
+
+def _prepare_dem(case):
+    """A run directory with the case's settled bed (``restart/filled.restart``) and a
+    restart half-way through the drain (``restart/mid.restart``), taken from
+    ``runs/<case>`` when it was run with the same deck, else computed here once."""
     import shutil
     from dem_cases.case import load_case
-    from dem_cases.render import render
-    from dem_cases.run import Runner, liggghts_command
+    from dem_cases.render import deck_text, render
+    from dem_cases.run import Runner, liggghts_command, step_of
     base = OUT / ("dem" if case == "demo" else f"dem-{case}")
+    run = ROOT / "runs" / case
+    spec = load_case(ROOT / f"dem_cases/cases/{case}.toml")
+    if (base / "in.silo").is_file() and (base / "in.silo").read_text() != deck_text(spec):
+        shutil.rmtree(base)    # the deck changed: its restarts no longer belong to it
     if not (base / "fill.json").is_file():
-        render(load_case(ROOT / f"dem_cases/cases/{case}.toml"), base)
-        demo = ROOT / "runs" / case
-        if (demo / "fill.json").is_file() and (demo / "in.silo").read_text() == (base / "in.silo").read_text():
-            # reuse the demo's settled bed (same deck): the benchmark times the drain only
-            shutil.copy(demo / "restart" / "filled.restart", base / "restart" / "filled.restart")
-            shutil.copy(demo / "fill.json", base / "fill.json")
+        render(spec, base)
+        if (run / "fill.json").is_file() and (run / "in.silo").read_text() == (base / "in.silo").read_text():
+            # reuse the run's settled bed (same deck): the benchmark times the drain only
+            shutil.copy(run / "restart" / "filled.restart", base / "restart" / "filled.restart")
+            shutil.copy(run / "fill.json", base / "fill.json")
         else:
             Runner(base, 2).fill()
     fill = json.loads((base / "fill.json").read_text())
-    res, rates = {}, {1: [], 2: []}
-    # alternate 1, 2, 1, 2, ... ranks and keep the fastest run of each: the machine's speed
-    # drifts by tens of per cent over minutes, and any drift or a background process only
-    # ever slows a run down, so the fastest of several alternating runs is the cleanest
-    # estimate of each side of the ratio
-    for np_ in (1, 2) * reps:
-        for f in (base / "dumps").glob("dump.*.bin"):
-            f.unlink()
-        for f in (base / "restart").glob("drain.*"):
-            f.unlink()
-        cmd = liggghts_command(np_, "in.silo", {"stage": 2, "restart_file": "restart/filled.restart",
-                                                "end_step": fill["step"] + steps, "n_stop": 0},
-                               f"log.bench.{np_}")
-        t0 = time.time()
-        p = subprocess.run(cmd, cwd=base, capture_output=True, text=True)
-        wall = time.time() - t0
-        if p.returncode != 0:
-            raise SystemExit(f"bench: liggghts failed with {np_} ranks:\n{p.stdout[-2000:]}")
-        loops, outp = _loop_stats(p.stdout)
-        loop_t = sum(t for t, _, _ in loops)
-        psteps = sum(s * n for _, s, n in loops)
-        rates[np_].append(psteps / loop_t)
-        print(f"  DEM {np_} rank(s): {psteps / loop_t:.3g} particle-steps/s", flush=True)
-        if np_ in res and res[np_]["particle_steps_per_s"] >= psteps / loop_t:
-            continue
-        res[np_] = {"loop_s": loop_t, "wall_s": wall, "particle_steps": psteps,
-                    "particle_steps_per_s": psteps / loop_t,
-                    "output_share": float(np.average(outp, weights=[t for t, _, _ in loops]) / 100) if outp else None}
-    speedup = res[2]["particle_steps_per_s"] / res[1]["particle_steps_per_s"]
-    # the ratio of each 2-rank run to the 1-rank run just before it, as a spread
-    pairs = [b / a for a, b in zip(rates[1], rates[2])]
-    return {"steps": steps, "grains": fill["atoms"], "repeats": reps,
-            "one_rank_particle_steps_per_s": res[1]["particle_steps_per_s"],
-            "two_ranks_particle_steps_per_s_per_core": res[2]["particle_steps_per_s"] / 2,
-            "one_rank_runs": rates[1], "two_rank_runs": rates[2],
-            "speedup_2_over_1": speedup, "speedup_target": 1.85, "speedup_ratio": speedup / 1.85,
-            "speedup_adjacent_pairs_min_max": [min(pairs), max(pairs)],
-            "output_share_1_rank": res[1]["output_share"], "output_share_2_ranks": res[2]["output_share"],
-            "output_target": 0.05}
+    if not (base / "mid.json").is_file():
+        same = (run / "dumps.done").is_file() and (run / "in.silo").read_text() == (base / "in.silo").read_text()
+        if same:
+            end = json.loads((run / "run.json").read_text())["end_step"]
+            src = min(run.glob("restart/drain.*.restart"),
+                      key=lambda f: abs(step_of(f) - 0.5 * (fill["step"] + end)))
+        else:
+            half = json.loads((base / "case.json").read_text())["derived"]["drain_steps"] // 2
+            print(f"  DEM: draining {case} half-way for the mid-drain restart ({half} steps)", flush=True)
+            cmd = liggghts_command(2, "in.silo", {"stage": 2, "restart_file": "restart/filled.restart",
+                                                  "end_step": fill["step"] + half, "n_stop": 0}, "log.bench.prep")
+            subprocess.run(cmd, cwd=base, capture_output=True, text=True, check=True)
+            src = max(base.glob("restart/drain.*.restart"), key=step_of)
+        shutil.copy(src, base / "restart" / "mid.tmp")
+        (base / "restart" / "mid.tmp").replace(base / "restart" / "mid.restart")
+        atomic_json(base / "mid.json", {"step": step_of(src), "source": str(src)})
+    mid = json.loads((base / "mid.json").read_text())
+    return base, {"start": ("filled.restart", fill["step"]), "mid": ("mid.restart", mid["step"])}
+
+
+def _timed_run(base, np_, restart, start_step, steps):
+    from dem_cases.run import liggghts_command
+    for f in (base / "dumps").glob("dump.*.bin"):
+        f.unlink()
+    for f in (base / "restart").glob("drain.*"):
+        f.unlink()
+    cmd = liggghts_command(np_, "in.silo", {"stage": 2, "restart_file": f"restart/{restart}",
+                                            "end_step": start_step + steps, "n_stop": 0},
+                           f"log.bench.{np_}")
+    p = subprocess.run(cmd, cwd=base, capture_output=True, text=True)
+    if p.returncode != 0:
+        raise SystemExit(f"bench: liggghts failed with {np_} ranks:\n{p.stdout[-2000:]}")
+    loops, outp = _loop_stats(p.stdout)
+    loop_t = sum(t for t, _, _ in loops)
+    rate = sum(s * n for _, s, n in loops) / loop_t
+    return rate, loops[-1][2], _output_share(base, outp, loop_t, sum(s for _, s, _ in loops))
+
+
+def bench_dem(steps, reps, case="demo"):
+    """Speed-up of 2 ranks over 1 at the start of the drain and half-way through it."""
+    base, points = _prepare_dem(case)
+    out = {"steps": steps, "repeats": reps, "case": case, "speedup_target": 1.85, "output_target": 0.05}
+    for name, (restart, step0) in points.items():
+        rates, share, grains = {1: [], 2: []}, {}, 0
+        # alternate 1, 2, 1, 2, ... ranks and keep the fastest run of each: the machine's
+        # speed drifts by tens of per cent over minutes, and a drift or a background process
+        # only ever slows a run down, so the fastest of many short alternating runs is the
+        # cleanest estimate of each side of the ratio
+        for np_ in (1, 2) * reps:
+            rate, grains, sh = _timed_run(base, np_, restart, step0, steps)
+            print(f"  DEM {name} of the drain, {np_} rank(s): {rate:.3g} particle-steps/s", flush=True)
+            if rate >= max(rates[np_], default=0):
+                share[np_] = sh
+            rates[np_].append(rate)
+        best = {k: max(v) for k, v in rates.items()}
+        pairs = [b / a for a, b in zip(rates[1], rates[2])]   # each 2-rank run over the 1-rank run before it
+        out[name] = {"step": step0, "grains": grains,
+                     "one_rank_particle_steps_per_s": best[1],
+                     "two_ranks_particle_steps_per_s_per_core": best[2] / 2,
+                     "one_rank_runs": rates[1], "two_rank_runs": rates[2],
+                     "speedup_2_over_1": best[2] / best[1], "speedup_ratio": best[2] / best[1] / 1.85,
+                     "speedup_adjacent_pairs_min_max": [min(pairs), max(pairs)],
+                     "output_share_1_rank": share[1], "output_share_2_ranks": share[2]}
+    return out
 
 
 def main():
@@ -192,6 +233,9 @@ def main():
     ap.add_argument("--dem-case", default="demo",
                     help="case of the DEM benchmark (default demo, the case of the target)")
     ap.add_argument("--dem-only", action="store_true", help="only the DEM benchmark")
+    ap.add_argument("--dem-steps", type=int, default=3000, help="steps per DEM run (default 3000)")
+    ap.add_argument("--dem-repeats", type=int, default=10,
+                    help="alternating runs per rank count (default 10)")
     a = ap.parse_args()
     results = {}
     if not a.dem_only:
@@ -199,16 +243,24 @@ def main():
     if not a.skip_dem:
         import shutil as _sh
         if _sh.which("liggghts"):
-            d = results["dem"] = bench_dem(2000 if a.quick else 6000, 2 if a.quick else 5, a.dem_case)
-            print(f"DEM {a.dem_case} case ({d['grains']} grains, {d['steps']} steps): 1 rank "
-                  f"{d['one_rank_particle_steps_per_s']:.3g} particle-steps/s; 2 ranks "
-                  f"{d['two_ranks_particle_steps_per_s_per_core']:.3g} per core; speed-up "
-                  f"{d['speedup_2_over_1']:.2f}x (target 1.85x; fastest of {d['repeats']} alternating runs each, "
-                  f"adjacent pairs {d['speedup_adjacent_pairs_min_max'][0]:.2f}-{d['speedup_adjacent_pairs_min_max'][1]:.2f}x); dump share {d['output_share_2_ranks']:.1%} "
-                  f"(target < 5 %)")
+            d = results["dem"] = bench_dem(2000 if a.quick else a.dem_steps, 2 if a.quick else a.dem_repeats,
+                                           a.dem_case)
+            for name in ("start", "mid"):
+                e = d[name]
+                print(f"DEM {a.dem_case} case, {name} of the drain ({e['grains']} grains, {d['steps']} steps): "
+                      f"1 rank {e['one_rank_particle_steps_per_s']:.3g} particle-steps/s; 2 ranks "
+                      f"{e['two_ranks_particle_steps_per_s_per_core']:.3g} per core; speed-up "
+                      f"{e['speedup_2_over_1']:.2f}x (target 1.85x; fastest of {d['repeats']} alternating runs "
+                      f"each, adjacent pairs {e['speedup_adjacent_pairs_min_max'][0]:.2f}-"
+                      f"{e['speedup_adjacent_pairs_min_max'][1]:.2f}x); dump share {_pct(e['output_share_2_ranks'])} "
+                      f"(target < 5 %)")
     name = "results.json" if a.dem_case == "demo" and not a.dem_only else f"results-{a.dem_case}.json"
     atomic_json(OUT / name, results)
     print(f"results: {OUT / name}")
+
+
+def _pct(x):
+    return "n/a" if x is None else f"{x:.2%}"
 
 
 def bench_non_dem(results, quick):
