@@ -3,6 +3,7 @@ meter agrees with the grain count, a killed run resumes without losing or duplic
 frame, and the whole pipeline (coarse-graining, fit, report) runs on the result."""
 import json
 import os
+import re
 import shutil
 import signal
 import subprocess
@@ -66,6 +67,17 @@ def test_grains_leave_only_through_orifice(tiny_run):
     last = list(dm.read_frames(sorted((d / "dumps").glob("dump.*.bin"), key=step_of)[-1:]))[-1]
     assert (last["x"] <= 0.0015 + 1e-9).all()
     assert (last["y"] >= -1e-4).all() and (last["y"] <= 0.004 + 1e-4).all()
+    # the ranks were rebalanced before each drain chunk after the first, by widening the
+    # box (never shrinking it below the rendered one), and every grain stayed inside it
+    log = "".join(f.read_text() for f in d.glob("log.drain.*"))
+    chunks = log.count("Loop time of")
+    num = r"[-+0-9.eE]+"
+    boxes = re.findall(rf"^change_box +all x final ({num}) ({num}) units box$", log, re.M)
+    assert len(boxes) >= chunks - 2 > 0
+    deck = (d / "in.silo").read_text()
+    lo0, hi0 = (float(re.search(rf"^variable {v} +equal (\S+)", deck, re.M).group(1)) for v in ("bx_lo", "bx_hi"))
+    assert all(float(lo) <= lo0 + 1e-12 and float(hi) >= hi0 - 1e-12 for lo, hi in boxes)
+    assert (last["x"] >= last.box[0, 0]).all() and (last["x"] <= last.box[0, 1]).all()
 
 
 def test_resume_after_kill(tiny_run, tmp_path):
