@@ -173,7 +173,7 @@ def wall_friction(run_dir, np_=1) -> dict:
     the summed tangential to normal wall force over the second half of the slide."""
     run_dir = Path(run_dir)
     cmd = liggghts_command(np_, "in.wallslide", {}, "log.wallslide")
-    p = subprocess.run(cmd, cwd=run_dir, capture_output=True, text=True)
+    p = subprocess.run(cmd, cwd=run_dir, capture_output=True, text=True, errors="replace")
     if p.returncode != 0 or "WALLSLIDE-DONE" not in p.stdout:
         raise RunError(f"wall-slide run in {run_dir} failed: {p.stdout[-500:]}")
     text = p.stdout.split("WALLSLIDE-TILT", 1)[1]
@@ -200,7 +200,7 @@ def run_chute(run_dir, np_=1, quiet=False) -> Path:
         f.unlink()
     cmd = liggghts_command(np_, "in.chute", {}, "log.chute")
     t0 = time.time()
-    p = subprocess.run(cmd, cwd=run_dir, capture_output=True, text=True)
+    p = subprocess.run(cmd, cwd=run_dir, capture_output=True, text=True, errors="replace")
     if p.returncode != 0 or "CHUTE-DONE" not in p.stdout or "ERROR" in p.stdout:
         err = [ln for ln in p.stdout.splitlines() if "ERROR" in ln]
         raise RunError(f"chute run in {run_dir} failed: {err[:1] or p.stdout[-500:]}")

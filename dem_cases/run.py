@@ -264,7 +264,7 @@ class Runner:
     def _liggghts(self, variables, log, total_steps, stage, first_step=0):
         cmd = liggghts_command(self.np, "in.silo", variables, log)
         proc = subprocess.Popen(cmd, cwd=self.dir, stdout=subprocess.PIPE,
-                                stderr=subprocess.STDOUT, text=True, bufsize=1,
+                                stderr=subprocess.STDOUT, text=True, errors="replace", bufsize=1,
                                 start_new_session=True)
         lines, t0, last = [], time.time(), 0.0
         dt = self.derived["timestep"]

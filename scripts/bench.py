@@ -171,7 +171,7 @@ def _prepare_dem(case):
             print(f"  DEM: draining {case} half-way for the mid-drain restart ({half} steps)", flush=True)
             cmd = liggghts_command(2, "in.silo", {"stage": 2, "restart_file": "restart/filled.restart",
                                                   "end_step": fill["step"] + half, "n_stop": 0}, "log.bench.prep")
-            subprocess.run(cmd, cwd=base, capture_output=True, text=True, check=True)
+            subprocess.run(cmd, cwd=base, capture_output=True, text=True, errors="replace", check=True)
             src = max(base.glob("restart/drain.*.restart"), key=step_of)
         shutil.copy(src, base / "restart" / "mid.tmp")
         (base / "restart" / "mid.tmp").replace(base / "restart" / "mid.restart")
@@ -189,7 +189,7 @@ def _timed_run(base, np_, restart, start_step, steps):
     cmd = liggghts_command(np_, "in.silo", {"stage": 2, "restart_file": f"restart/{restart}",
                                             "end_step": start_step + steps, "n_stop": 0},
                            f"log.bench.{np_}")
-    p = subprocess.run(cmd, cwd=base, capture_output=True, text=True)
+    p = subprocess.run(cmd, cwd=base, capture_output=True, text=True, errors="replace")
     if p.returncode != 0:
         raise SystemExit(f"bench: liggghts failed with {np_} ranks:\n{p.stdout[-2000:]}")
     loops, outp = _loop_stats(p.stdout)

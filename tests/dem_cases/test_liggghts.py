@@ -69,7 +69,7 @@ def test_grains_leave_only_through_orifice(tiny_run):
     assert (last["y"] >= -1e-4).all() and (last["y"] <= 0.004 + 1e-4).all()
     # the ranks were rebalanced before each drain chunk after the first, by widening the
     # box (never shrinking it below the rendered one), and every grain stayed inside it
-    log = "".join(f.read_text() for f in d.glob("log.drain.*"))
+    log = "".join(f.read_text(errors="replace") for f in d.glob("log.drain.*"))
     chunks = log.count("Loop time of")
     num = r"[-+0-9.eE]+"
     boxes = re.findall(rf"^change_box +all x final ({num}) ({num}) units box$", log, re.M)

@@ -1,4 +1,5 @@
 """The runner's guards: lost grains, jams, LIGGGHTS errors, bad arguments."""
+import os
 import shutil
 
 import pytest
@@ -58,3 +59,20 @@ def test_liggghts_error_is_reported(tmp_path):
         Runner(tmp_path, np_=1, quiet=True).run()
     assert not (tmp_path / "dumps.done").exists()
     assert not (tmp_path / "fill.json").exists()
+
+
+def test_undecodable_output_does_not_hide_the_error(tmp_path, monkeypatch):
+    """After an error LIGGGHTS 3.8 may print stray bytes that are not UTF-8; the runner
+    still reports the LIGGGHTS error (and not a decoding failure)."""
+    import stat
+    import dem_cases.run as run_mod
+    fake = tmp_path / "bin" / "liggghts"
+    fake.parent.mkdir()
+    fake.write_text("#!/bin/sh\nprintf 'ERROR: Illegal pair_style command\\n\\376\\315\\273[\\005\\n'\nexit 1\n")
+    fake.chmod(fake.stat().st_mode | stat.S_IEXEC)
+    monkeypatch.setenv("PATH", f"{fake.parent}:{os.environ['PATH']}")
+    monkeypatch.delenv("SILO_MPIRUN", raising=False)
+    render(load_case(CASE), tmp_path / "run")
+    with pytest.raises(run_mod.RunError, match="Illegal pair_style"):
+        Runner(tmp_path / "run", np_=1, quiet=True).run()
+    assert not (tmp_path / "run" / "fill.json").exists()
