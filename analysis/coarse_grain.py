@@ -26,6 +26,8 @@ from pathlib import Path
 
 import numpy as np
 
+from dem_cases.run import steady_rows
+
 from . import dumps as dmp
 from . import fields as fl
 from .grid import Accumulator, Grid
@@ -160,9 +162,8 @@ def coarse_grain(case_info, dumps, out, kernel="gaussian", width=None, cell=None
     drawdown = H[0] - H
     tw = p["drain"].get("transient_widths", 1.0)
     # the steady window: after the transient and while the surface is clear of the orifice
-    # (mean H >= b + L/4; the same rule as dem_cases.run.steady_window)
-    clear = H >= g["orifice_opening"] + 0.25 * L
-    steady = np.flatnonzero((drawdown >= tw * L) & clear)
+    # (the runner's rule, here with H from the grain count at the measured c0)
+    steady = np.flatnonzero(steady_rows(p, H, H[0]))
     if len(steady) < 3:
         raise ValueError(f"the surface drew down only {drawdown.max() * 1e3:.1f} mm, less than "
                          f"drain.transient_widths x L = {tw * L * 1e3:.1f} mm plus 3 frames: "

@@ -40,7 +40,6 @@ class RunError(RuntimeError):
     pass
 
 
-
 def liggghts_command(np_: int, deck: str, variables: dict, log: str) -> list[str]:
     exe = shutil.which("liggghts")
     if exe is None:
@@ -89,17 +88,24 @@ def max_overlap(pos, r):
     return float(max((r[pairs[:, 0]] + r[pairs[:, 1]] - d).max(), 0.0))
 
 
-def steady_window(params, fill, atoms):
-    """Rows of the steady drain: the surface has drawn down by drain.transient_widths x L
-    (the paper's transient, section 3) and its mean height H, estimated from the grain
-    count at the fill's packing, is at least b + L/4, so that the tilted surface (about
-    27 deg) stays clear of the orifice; below that the outflow slows."""
+def steady_rows(params, H, H0):
+    """The steady drain, given the mean surface height H (m, array) and its height H0 at
+    the opening: the surface has drawn down by drain.transient_widths x L (the paper's
+    transient, section 3) and H is at least b + L/4, so that the tilted surface (about
+    27 deg) stays clear of the orifice; below that the outflow slows. Shared by the runner
+    and analysis.coarse_grain."""
     g = params["geometry"]
-    zf = -g["orifice_height"]
-    H = zf + (fill["fill_height"] - zf) * np.asarray(atoms, float) / fill["atoms"]
+    H = np.asarray(H, float)
     clear = H >= g["orifice_opening"] + 0.25 * g["width"]
-    drawn = fill["fill_height"] - H >= params["drain"]["transient_widths"] * g["width"]
+    drawn = H0 - H >= params["drain"].get("transient_widths", 1.0) * g["width"]
     return clear & drawn
+
+
+def steady_window(params, fill, atoms):
+    """steady_rows with H estimated from the grain count at the fill's packing."""
+    zf = -params["geometry"]["orifice_height"]
+    H = zf + (fill["fill_height"] - zf) * np.asarray(atoms, float) / fill["atoms"]
+    return steady_rows(params, H, fill["fill_height"])
 
 
 def outflow_checks(params, fill, outflow):

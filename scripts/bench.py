@@ -128,14 +128,13 @@ def _loop_stats(log_text):
     return loops, outp
 
 
-def _output_share(base, outp, loop_t, steps):
+def _output_share(base, outp, loop_t, steps, dump_every):
     """Time spent writing one dump frame over the run time between two frames (the dump
     interval of the case): the share of a production run spent on output."""
     frames = len(list((base / "dumps").glob("dump.*.bin")))
     if not frames or not outp:
         return None
-    every = json.loads((base / "case.json").read_text())["derived"]["dump_every"]
-    return sum(outp) / frames / (loop_t / steps * every)
+    return sum(outp) / frames / (loop_t / steps * dump_every)
 
 
 def _prepare_dem(case):
@@ -149,11 +148,13 @@ def _prepare_dem(case):
     base = OUT / ("dem" if case == "demo" else f"dem-{case}")
     run = ROOT / "runs" / case
     spec = load_case(ROOT / f"dem_cases/cases/{case}.toml")
-    if (base / "in.silo").is_file() and (base / "in.silo").read_text() != deck_text(spec):
+    deck = deck_text(spec)
+    if (base / "in.silo").is_file() and (base / "in.silo").read_text() != deck:
         shutil.rmtree(base)    # the deck changed: its restarts no longer belong to it
+    same_deck = (run / "in.silo").is_file() and (run / "in.silo").read_text() == deck
     if not (base / "fill.json").is_file():
         render(spec, base)
-        if (run / "fill.json").is_file() and (run / "in.silo").read_text() == (base / "in.silo").read_text():
+        if same_deck and (run / "fill.json").is_file():
             # reuse the run's settled bed (same deck): the benchmark times the drain only
             shutil.copy(run / "restart" / "filled.restart", base / "restart" / "filled.restart")
             shutil.copy(run / "fill.json", base / "fill.json")
@@ -161,8 +162,7 @@ def _prepare_dem(case):
             Runner(base, 2).fill()
     fill = json.loads((base / "fill.json").read_text())
     if not (base / "mid.json").is_file():
-        same = (run / "dumps.done").is_file() and (run / "in.silo").read_text() == (base / "in.silo").read_text()
-        if same:
+        if same_deck and (run / "dumps.done").is_file():
             end = json.loads((run / "run.json").read_text())["end_step"]
             src = min(run.glob("restart/drain.*.restart"),
                       key=lambda f: abs(step_of(f) - 0.5 * (fill["step"] + end)))
@@ -180,7 +180,7 @@ def _prepare_dem(case):
     return base, {"start": ("filled.restart", fill["step"]), "mid": ("mid.restart", mid["step"])}
 
 
-def _timed_run(base, np_, restart, start_step, steps):
+def _timed_run(base, np_, restart, start_step, steps, dump_every):
     from dem_cases.run import liggghts_command
     for f in (base / "dumps").glob("dump.*.bin"):
         f.unlink()
@@ -195,12 +195,13 @@ def _timed_run(base, np_, restart, start_step, steps):
     loops, outp = _loop_stats(p.stdout)
     loop_t = sum(t for t, _, _ in loops)
     rate = sum(s * n for _, s, n in loops) / loop_t
-    return rate, loops[-1][2], _output_share(base, outp, loop_t, sum(s for _, s, _ in loops))
+    return rate, loops[-1][2], _output_share(base, outp, loop_t, sum(s for _, s, _ in loops), dump_every)
 
 
 def bench_dem(steps, reps, case="demo"):
     """Speed-up of 2 ranks over 1 at the start of the drain and half-way through it."""
     base, points = _prepare_dem(case)
+    dump_every = json.loads((base / "case.json").read_text())["derived"]["dump_every"]
     out = {"steps": steps, "repeats": reps, "case": case, "speedup_target": 1.85, "output_target": 0.05}
     for name, (restart, step0) in points.items():
         rates, share, grains = {1: [], 2: []}, {}, 0
@@ -209,7 +210,7 @@ def bench_dem(steps, reps, case="demo"):
         # only ever slows a run down, so the fastest of many short alternating runs is the
         # cleanest estimate of each side of the ratio
         for np_ in (1, 2) * reps:
-            rate, grains, sh = _timed_run(base, np_, restart, step0, steps)
+            rate, grains, sh = _timed_run(base, np_, restart, step0, steps, dump_every)
             print(f"  DEM {name} of the drain, {np_} rank(s): {rate:.3g} particle-steps/s", flush=True)
             if rate >= max(rates[np_], default=0):
                 share[np_] = sh

@@ -42,8 +42,6 @@ PAPER_TABLE1 = [
 ]
 
 
-
-
 def beverloo(b_minus, C, k, D):
     return C * np.sqrt(9.81) * np.clip(b_minus - k * D, 0, None) ** 1.5
 

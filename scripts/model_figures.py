@@ -25,8 +25,6 @@ from silo_io import save_figure  # noqa: E402  (importing silo_io puts the proje
 from model import avalanche, kinematic  # noqa: E402
 
 
-
-
 def figure2(path):
     X = np.linspace(-1, 0, 401)
     fig, axes = plt.subplots(1, 3, figsize=(11, 3.6))

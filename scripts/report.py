@@ -31,8 +31,6 @@ from analysis import fields as afields  # noqa: E402
 plt.rcParams.update({"figure.dpi": 110, "font.size": 9, "axes.grid": True, "grid.alpha": 0.3})
 
 
-
-
 def fig_jmax(fit, L, K, out):
     fig, ax = plt.subplots(figsize=(4.2, 3.6))
     Z = np.array(fit["Z_data"])
