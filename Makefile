@@ -16,13 +16,14 @@ ANALYSIS_SRC := $(wildcard analysis/*.py)
 RENDER_SRC   := dem_cases/case.py dem_cases/render.py dem_cases/template/in.silo.tmpl
 CALIBRATIONS := $(wildcard dem_cases/calibration/*.json)
 
-.PHONY: help deps liggghts venv demo run render coarse-grain fit report campaign calibrate test bench figures clean-case
+.PHONY: help deps liggghts venv demo run render estimate coarse-grain fit report campaign calibrate test bench figures clean-case
 .SECONDARY:
 .DELETE_ON_ERROR:
 
 help:  ## list the targets
 	@echo "make demo                 run the default case end to end (installs what is missing)"
 	@echo "make test                 run the test suite (includes one real LIGGGHTS run of ci-tiny)"
+	@echo "make estimate CASE=name   grains, steps, particle-steps and expected wall time (NP ranks)"
 	@echo "make run CASE=name NP=2   DEM run of one case (resumes after an interruption)"
 	@echo "make report CASE=name     coarse-grain, fit and report one case"
 	@echo "make campaign             every campaign case and reports/campaign/ (or make -j2 campaign NP=1)"
@@ -69,6 +70,9 @@ runs/%/fit.json: runs/%/fields.h5 scripts/fit.py $(MODEL_SRC) $(CALIBRATIONS)
 
 runs/%/report/index.html: runs/%/fit.json scripts/report.py
 	$(PY) scripts/report.py runs/$*
+
+estimate: | $(VENV)/.installed
+	@$(PY) -m dem_cases.case dem_cases/cases/$(CASE).toml --np $(NP)
 
 render:       runs/$(CASE)/in.silo
 run:          runs/$(CASE)/dumps.done

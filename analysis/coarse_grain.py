@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from dem_cases.run import steady_rows
+from dem_cases.case import steady_rows
 
 from . import dumps as dmp
 from . import fields as fl
@@ -79,38 +79,8 @@ class Progress:
               f"ETA {eta:.0f} s", flush=True)
 
 
-def _headers(files, columns, allow_partial):
-    """(step, natoms) per frame without reading the grains of binary files."""
-    out = []
-    for i, f in enumerate(files):
-        last = allow_partial and i == len(files) - 1
-        if f.endswith(".bin") and os.path.getsize(f) >= 16:
-            raw = open(f, "rb").read()
-            # one or more frames: walk the chunks
-            pos = 0
-            while pos + dmp._HEAD.size <= len(raw):
-                h = dmp._HEAD.unpack_from(raw, pos)
-                pos += dmp._HEAD.size
-                total = 0
-                for _ in range(h[16]):
-                    if pos + 4 > len(raw):
-                        break
-                    cnt = int(np.frombuffer(raw, "<i4", 1, pos)[0])
-                    pos += 4 + 8 * cnt
-                    total += cnt
-                if pos > len(raw) or total != h[1] * h[15]:
-                    if last:
-                        break
-                    raise dmp.DumpError(f"{f}: frame {len(out)} (step {h[0]}) is truncated or corrupt")
-                out.append((h[0], h[1]))
-        else:
-            for fr in dmp.read_frames([f], columns, last):
-                out.append((fr.step, fr.natoms))
-    return np.array(out, dtype=np.int64).reshape(-1, 2)
-
-
 def coarse_grain(case_info, dumps, out, kernel="gaussian", width=None, cell=None,
-                 n_windows=4, deep_margin=None, columns=dmp.HARNESS_COLUMNS,
+                 n_windows=4, deep_margin=None, columns=None,
                  allow_partial_last=False, quiet=False, outflow=None, run_info=None):
     p, d = case_info["params"], case_info["derived"]
     g = p["geometry"]
@@ -129,8 +99,10 @@ def coarse_grain(case_info, dumps, out, kernel="gaussian", width=None, cell=None
         raise ValueError(f"cell = {cell!r} m: allowed range is [0.2 D, L/4] = [{0.2 * D:g}, {0.25 * L:g}] m")
     if not (1 <= n_windows <= 50):
         raise ValueError(f"n_windows = {n_windows!r}: allowed range is [1, 50]")
+    if columns is None:   # the run's own dump columns (case.json), else the plain set
+        columns = tuple(d.get("dump_columns", dmp.HARNESS_COLUMNS))
     files = dmp.expand(dumps)
-    heads = _headers(files, columns, allow_partial_last)
+    heads = dmp.frame_headers(files, columns, allow_partial_last)
     if len(heads) < 3:
         raise ValueError(f"dumps = {dumps!r}: {len(heads)} frames; at least 3 are needed")
     first = next(dmp.read_frames(files[:1], columns, False))

@@ -71,8 +71,8 @@ class Frame:
 # ------------------------------------------------------------------------------ text
 def _parse_floats(body: bytes, ncol: int, natoms: int = 0) -> np.ndarray:
     """Whitespace-separated numbers of a frame body, flattened: the harness's C parser
-    (analysis.fastparse) when it can be built, else numpy's loadtxt; a malformed token
-    gives NaN there so that the caller reports a clear count mismatch or NaN error."""
+    (analysis.fastparse) when it can be built, else numpy's loadtxt. A token that is not
+    a number raises ValueError naming it."""
     import io
     from . import fastparse
     try:
@@ -84,13 +84,13 @@ def _parse_floats(body: bytes, ncol: int, natoms: int = 0) -> np.ndarray:
     try:
         return np.loadtxt(io.BytesIO(body), dtype=float, ndmin=2).ravel()
     except ValueError:
-        out = []
-        for tok in body.split():
+        for k, tok in enumerate(body.split()):
             try:
-                out.append(float(tok))
+                float(tok)
             except ValueError:
-                out.append(np.nan)
-        return np.array(out)
+                raise ValueError(f"value {k} (grain {k // max(ncol, 1)}, column {k % max(ncol, 1)}) "
+                                 f"is not a number: {tok[:40]!r}") from None
+        raise
 
 
 _NONSPACE = re.compile(rb"\S")
@@ -112,13 +112,16 @@ def _text_frames_of(raw, path: str, allow_partial: bool) -> Iterator[Frame]:
         if m is None:                 # only whitespace left
             return
         pos = m.start()
+        # the frame runs to the next frame's header (or the end of the file)
+        nxt = raw.find(b"ITEM: TIMESTEP", pos + 1)
+        last = nxt < 0
         try:
             start = pos
             def line():
                 nonlocal pos
                 end = raw.find(b"\n", pos)
-                if end < 0:
-                    end = n
+                if end < 0 or (not last and end >= nxt):
+                    raise IndexError("header ends inside a line")
                 s = raw[pos:end]
                 pos = end + 1
                 return s.decode("ascii").strip()
@@ -128,6 +131,8 @@ def _text_frames_of(raw, path: str, allow_partial: bool) -> Iterator[Frame]:
             if line() != "ITEM: NUMBER OF ATOMS":
                 raise DumpError(f"{path}: frame {index} (step {step}): expected 'ITEM: NUMBER OF ATOMS'")
             natoms = int(line())
+            if natoms < 0:
+                raise ValueError(f"negative grain count {natoms}")
             if not line().startswith("ITEM: BOX BOUNDS"):
                 raise DumpError(f"{path}: frame {index} (step {step}): expected 'ITEM: BOX BOUNDS'")
             box = np.array([[float(v) for v in line().split()[:2]] for _ in range(3)])
@@ -136,41 +141,64 @@ def _text_frames_of(raw, path: str, allow_partial: bool) -> Iterator[Frame]:
                 raise DumpError(f"{path}: frame {index} (step {step}): expected 'ITEM: ATOMS'")
             cols = tuple(head.split()[2:])
         except (ValueError, UnicodeDecodeError, IndexError) as exc:
+            if isinstance(exc, DumpError) and not last:
+                raise
+            if last and allow_partial:
+                return                # a run still writing its last frame's header
             if isinstance(exc, DumpError):
                 raise
-            raise DumpError(f"{path}: frame {index}: corrupt header ({exc})") from None
-        # the body runs to the next frame's header (or the end of the file)
-        end = raw.find(b"ITEM: TIMESTEP", pos)
-        last = end < 0
-        end = n if last else end
-        vals = _parse_floats(raw[pos:end], len(cols), natoms) if natoms else np.empty(0)
-        if vals.size != natoms * len(cols):
-            if last and vals.size < natoms * len(cols):
+            kind = "is truncated inside its header" if last else "has a corrupt header"
+            raise DumpError(f"{path}: frame {index} {kind} ({exc})") from None
+        end = n if last else nxt
+        body = raw[pos:end]
+        # LIGGGHTS ends every grain's line with a newline: a last frame whose body does
+        # not end with one was cut, possibly inside its last number
+        cut = last and natoms > 0 and not body.rstrip(b" \t").endswith(b"\n")
+        try:
+            vals = _parse_floats(body, len(cols), natoms) if natoms else np.empty(0)
+        except ValueError as exc:
+            if not (cut and allow_partial):
+                raise DumpError(f"{path}: frame {index} (step {step}): {exc}") from None
+            return
+        if vals.size != natoms * len(cols) or cut:
+            if last and (vals.size < natoms * len(cols) or cut):
                 if allow_partial:
                     return
                 raise DumpError(f"{path}: frame {index} (step {step}) is truncated: "
-                                f"{vals.size // max(len(cols), 1)} of {natoms} grains")
+                                f"{vals.size // max(len(cols), 1)} of {natoms} grains"
+                                + (", the last line cut" if cut else ""))
             raise DumpError(f"{path}: frame {index} (step {step}) is corrupt: {vals.size} values "
                             f"for {natoms} grains x {len(cols)} columns")
-        yield Frame(step, box, cols, vals.reshape(natoms, len(cols)), f"{path}")
+        data = vals.reshape(natoms, len(cols))
+        _check_finite(data, cols, path, index, step)
+        yield Frame(step, box, cols, data, f"{path}")
         pos = end
         index += 1
+
+
+def _check_finite(data, cols, path, index, step):
+    bad = ~np.isfinite(data)
+    if bad.any():
+        j = int(np.flatnonzero(bad.any(axis=0))[0])
+        raise DumpError(f"{path}: frame {index} (step {step}): {int(bad[:, j].sum())} non-finite "
+                        f"values in column {cols[j]!r}")
 
 
 # ---------------------------------------------------------------------------- binary
 _HEAD = struct.Struct("<qqi6i6dii")
 
 
-def _binary_frames(path: str, columns, allow_partial: bool) -> Iterator[Frame]:
-    raw = Path(path).read_bytes()
+def _binary_walk(raw, path: str, ncol_expected, allow_partial: bool, payload: bool):
+    """The one walker over binary frames: yields (index, step, natoms, box, ncol, values)
+    with values None when payload is False (headers and chunk counts are still checked)."""
     pos, index, n = 0, 0, len(raw)
-    cols = tuple(columns)
     while pos < n:
+        step_txt = ""
+
         def fail(why):
             if allow_partial:
                 return True
             raise DumpError(f"{path}: frame {index}{step_txt} {why}")
-        step_txt = ""
         if pos + _HEAD.size > n:
             if fail("is truncated (incomplete header)"):
                 return
@@ -179,34 +207,47 @@ def _binary_frames(path: str, columns, allow_partial: bool) -> Iterator[Frame]:
         step_txt = f" (step {step})"
         box = np.array(h[9:15]).reshape(3, 2)
         ncol, nchunk = h[15], h[16]
-        if natoms < 0 or tri not in (0, 1) or ncol <= 0 or nchunk < 0 or natoms > 10 ** 10:
+        if (step < 0 or natoms < 0 or tri not in (0, 1) or ncol <= 0 or nchunk < 0
+                or natoms > 10 ** 10 or not np.isfinite(box).all()):
             raise DumpError(f"{path}: frame {index}{step_txt} is corrupt (header: natoms {natoms}, "
                             f"triclinic {tri}, columns {ncol}, chunks {nchunk})")
         if tri:
             raise DumpError(f"{path}: frame {index}{step_txt}: triclinic boxes are not supported")
-        if ncol != len(cols):
+        if ncol_expected is not None and ncol != ncol_expected:
             raise DumpError(f"{path}: frame {index}{step_txt} has {ncol} columns per grain but "
-                            f"{len(cols)} names were given ({' '.join(cols)})")
+                            f"{ncol_expected} names were given")
         pos += _HEAD.size
-        parts = []
+        parts, total = [], 0
         for _ in range(nchunk):
             if pos + 4 > n:
                 if fail("is truncated (missing chunk)"):
                     return
             (cnt,) = struct.unpack_from("<i", raw, pos)
             pos += 4
-            if cnt < 0 or pos + 8 * cnt > n:
-                if cnt >= 0 and fail("is truncated (chunk shorter than its count)"):
-                    return
+            if cnt < 0:
                 raise DumpError(f"{path}: frame {index}{step_txt} is corrupt (chunk count {cnt})")
-            parts.append(np.frombuffer(raw, dtype="<f8", count=cnt, offset=pos))
+            if pos + 8 * cnt > n:
+                if fail("is truncated (chunk shorter than its count)"):
+                    return
+            if payload:
+                parts.append(np.frombuffer(raw, dtype="<f8", count=cnt, offset=pos))
             pos += 8 * cnt
-        vals = np.concatenate(parts) if parts else np.empty(0)
-        if vals.size != natoms * ncol:
-            raise DumpError(f"{path}: frame {index}{step_txt} is corrupt: {vals.size} values for "
+            total += cnt
+        if total != natoms * ncol:
+            raise DumpError(f"{path}: frame {index}{step_txt} is corrupt: {total} values for "
                             f"{natoms} grains x {ncol} columns")
-        yield Frame(step, box, cols, vals.reshape(natoms, ncol), f"{path}")
+        vals = (np.concatenate(parts) if parts else np.empty(0)) if payload else None
+        yield index, step, natoms, box, ncol, vals
         index += 1
+
+
+def _binary_frames(path: str, columns, allow_partial: bool) -> Iterator[Frame]:
+    raw = Path(path).read_bytes()
+    cols = tuple(columns)
+    for index, step, natoms, box, ncol, vals in _binary_walk(raw, path, len(cols), allow_partial, True):
+        data = vals.reshape(natoms, ncol)
+        _check_finite(data, cols, path, index, step)
+        yield Frame(step, box, cols, data, f"{path}")
 
 
 # --------------------------------------------------------------------------- public
@@ -224,17 +265,51 @@ def expand(pattern) -> list[str]:
     return sorted(files, key=key)
 
 
+def _check_not_empty(f: str, last: bool) -> bool:
+    """False for an empty file that may be skipped (the last one of a run still writing)."""
+    if os.path.getsize(f) == 0:
+        if last:
+            return False
+        raise DumpError(f"{f}: the file is empty (a frame lost by a crash or a full disk)")
+    return True
+
+
 def read_frames(pattern, columns=HARNESS_COLUMNS, allow_partial_last: bool = False) -> Iterator[Frame]:
     """All frames of all files matching ``pattern``, in order. ``.bin`` files are read
     as binary with the given column names, anything else as text. With
-    ``allow_partial_last`` an incomplete final frame (a run still writing) is skipped."""
+    ``allow_partial_last`` an incomplete final frame (a run still writing) is skipped.
+    Every frame has the columns of the first, and only finite values."""
     files = expand(pattern)
+    first_cols = None
     for i, f in enumerate(files):
         last = allow_partial_last and i == len(files) - 1
+        if not _check_not_empty(f, last):
+            return
+        frames = _binary_frames(f, columns, last) if f.endswith(".bin") else _text_frames(f, last)
+        for fr in frames:
+            if first_cols is None:
+                first_cols = fr.columns
+            elif fr.columns != first_cols:
+                raise DumpError(f"{f}: frame at step {fr.step} has columns {' '.join(fr.columns)}, "
+                                f"the first frame had {' '.join(first_cols)}")
+            yield fr
+
+
+def frame_headers(pattern, columns=HARNESS_COLUMNS, allow_partial_last: bool = False) -> np.ndarray:
+    """(step, natoms) of every frame, (frames, 2) int64; binary files are walked without
+    reading their grains (the same checks of headers and chunk counts as read_frames)."""
+    files = expand(pattern)
+    out = []
+    for i, f in enumerate(files):
+        last = allow_partial_last and i == len(files) - 1
+        if not _check_not_empty(f, last):
+            break
         if f.endswith(".bin"):
-            yield from _binary_frames(f, columns, last)
+            with open(f, "rb") as fh, mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ) as raw:
+                out += [(st, na) for _, st, na, _, _, _ in _binary_walk(raw, f, len(columns), last, False)]
         else:
-            yield from _text_frames(f, last)
+            out += [(fr.step, fr.natoms) for fr in _text_frames(f, last)]
+    return np.array(out, dtype=np.int64).reshape(-1, 2)
 
 
 def mdanalysis_frames(path, columns=HARNESS_COLUMNS) -> Iterator[Frame]:

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -24,10 +25,17 @@ G = 9.81
 # measures the real one.
 C_ESTIMATE = 0.56
 # Beverloo-type estimate of the side-orifice discharge per unit gap, Q = C g^1/2 (b - k D)^3/2,
-# fitted to runs 4-6 of Table 1 of the reference paper (B = 5 mm, D = 0.5 mm: b = 7, 9,
-# 11 mm give Q = 395, 660, 900 mm^2/s). Used to plan durations, never as a result.
-BEVERLOO_C = 0.37
-BEVERLOO_K = 4.2
+# fitted to this harness's first campaign (eight DEM runs, B = 4-7 mm, b = 8-12 mm,
+# D = 1-1.5 mm; the paper's glass, runs 4-6 of its Table 1, gives C = 0.37, k = 4.2).
+# Used to plan durations and costs, never as a result.
+BEVERLOO_C = 0.36
+BEVERLOO_K = 1.6
+# Measured DEM throughput on this project's 2-core machines (`make bench`, demo case):
+# 5.1-5.4e6 particle-steps/s on one rank, 1.85-1.94x that on two. Beyond two ranks a
+# parallel efficiency of 0.8 per rank is assumed (not measured here).
+THROUGHPUT_PER_RANK = 5.0e6
+SPEEDUP_TWO_RANKS = 1.85
+EFFICIENCY_MANY_RANKS = 0.8
 
 
 class CaseError(ValueError):
@@ -43,8 +51,8 @@ def _num(lo=None, hi=None, lo_open=False, hi_open=False, integer=False):
 REQUIRED = object()
 SCHEMA: dict[str, dict[str, tuple[dict, object]]] = {
     "case": {
-        "name": ({"kind": "str"}, REQUIRED),
-        "description": ({"kind": "str"}, ""),
+        "name": ({"kind": "name"}, REQUIRED),
+        "description": ({"kind": "text"}, ""),
         "campaign": ({"kind": "bool"}, False),
     },
     "geometry": {
@@ -86,15 +94,47 @@ SCHEMA: dict[str, dict[str, tuple[dict, object]]] = {
         "final_height": (_num(0.0, 100.0), None),                       # m: stop when H falls below
         "transient_widths": (_num(0.0, 100.0), 1.0),                    # drawdown (in L) before the steady window
     },
+    "output": {
+        # per-grain stress (kinetic and contact parts) and front/back wall forces in the
+        # drain dumps, for the stress and wall-traction fields; off keeps plain runs light
+        "stresses": ({"kind": "bool"}, False),
+    },
 }
+
+# Columns of the drain dumps (binary dumps carry no names): positions and velocities, and
+# with output.stresses the per-grain stress times volume of LIGGGHTS's compute stress/atom
+# (ke and pair parts; LAMMPS convention, the negative of the pressure tensor: tensile
+# positive, Pa m^3) and the force of the front plus back walls on the grain (N): its x and
+# z components and the normal component, pushing into the gap (positive).
+DUMP_COLUMNS = ("id", "type", "x", "y", "z", "vx", "vy", "vz", "radius")
+STRESS_COLUMNS = ("sk_xx", "sk_yy", "sk_zz", "sk_xz", "sc_xx", "sc_yy", "sc_zz", "sc_xz",
+                  "wf_x", "wf_z", "wf_n")
+
+
+# Strings reach the LIGGGHTS deck (which executes `shell` lines): a case name is a file
+# name of lower-case letters, digits and hyphens; a description is one line of printable
+# ASCII, rendered into a comment.
+NAME_RE = re.compile(r"[a-z0-9][a-z0-9-]{0,63}")
+DESCRIPTION_MAX = 200
 
 
 def _check_value(section: str, key: str, value, spec: dict):
     name = f"{section}.{key}"
     kind = spec["kind"]
-    if kind == "str":
-        if not isinstance(value, str) or not value:
-            raise CaseError(f"{name} = {value!r}: expected a non-empty string")
+    if kind == "name":
+        if not isinstance(value, str) or not NAME_RE.fullmatch(value):
+            raise CaseError(f"{name} = {value!r}: allowed are 1-64 characters of a-z, 0-9 and '-', "
+                            "starting with a letter or digit")
+        return value
+    if kind == "text":
+        if not isinstance(value, str):
+            raise CaseError(f"{name} = {value!r}: expected a string")
+        bad = [ch for ch in value if not (" " <= ch <= "~") or ch == "&"]
+        if bad:
+            raise CaseError(f"{name} = {value!r}: allowed is one line of printable ASCII without "
+                            f"'&' (found {bad[0]!r} at position {value.index(bad[0])})")
+        if len(value) > DESCRIPTION_MAX:
+            raise CaseError(f"{name}: {len(value)} characters; allowed range is [0, {DESCRIPTION_MAX}]")
         return value
     if kind == "bool":
         if not isinstance(value, bool):
@@ -163,14 +203,20 @@ def parse_case(text: str, path: Path | None = None) -> Case:
                 out[key] = default
         params[section] = out
     _check_consistency(params)
-    return Case(params=params, derived=derive(params), source=text, path=path)
+    derived = derive(params)
+    _check_derived(params, derived)
+    return Case(params=params, derived=derived, source=text, path=path)
 
 
 def load_case(path) -> Case:
     path = Path(path)
     if not path.is_file():
         raise CaseError(f"case file {path} does not exist")
-    return parse_case(path.read_text(), path)
+    case = parse_case(path.read_text(), path)
+    if case.name != path.stem:
+        raise CaseError(f"case.name = {case.name!r}: must match the file name {path.name!r} "
+                        f"(allowed value: {path.stem!r})")
+    return case
 
 
 def _check_consistency(p: dict):
@@ -206,6 +252,58 @@ def _check_consistency(p: dict):
     if num["dump_interval"] > num["restart_interval"]:
         raise CaseError(f"numerics.restart_interval = {num['restart_interval']}: must be >= "
                         f"numerics.dump_interval = {num['dump_interval']}")
+
+
+def steady_rows(params, H, H0):
+    """The steady drain, given the mean surface height H (m, array) and its height H0 at
+    the opening: the surface has drawn down by drain.transient_widths x L (the paper's
+    transient, section 3) and H is at least b + L/4, so that the tilted surface (about
+    27 deg) stays clear of the orifice; below that the outflow slows. The one rule used by
+    the runner's outflow checks and by analysis.coarse_grain."""
+    import numpy as np
+    g = params["geometry"]
+    H = np.asarray(H, float)
+    clear = H >= g["orifice_opening"] + 0.25 * g["width"]
+    drawn = H0 - H >= params["drain"].get("transient_widths", 1.0) * g["width"]
+    return clear & drawn
+
+
+def surface_height_from_count(params, fill, atoms):
+    """Mean surface height (m) from the grain count, at the settled fill's packing."""
+    import numpy as np
+    zf = -params["geometry"]["orifice_height"]
+    return zf + (fill["fill_height"] - zf) * np.asarray(atoms, float) / fill["atoms"]
+
+
+GRAINS_MAX = 10_000_000
+DUMP_STEPS_MIN = 100
+
+
+def _check_derived(p: dict, d: dict):
+    """What can be known to fail before the DEM runs: no steady window, absurd sizes."""
+    g, dr, num = p["geometry"], p["drain"], p["numerics"]
+    L = g["width"]
+    if d["grain_count_estimate"] > GRAINS_MAX:
+        raise CaseError(f"geometry: about {d['grain_count_estimate']:,} grains; allowed range is "
+                        f"[1, {GRAINS_MAX:,}] (width {L} m, gap {g['gap']} m, fill {g['fill_height']} m)")
+    if num["dump_interval"] < DUMP_STEPS_MIN * d["timestep"]:
+        raise CaseError(f"numerics.dump_interval = {num['dump_interval']}: allowed range is "
+                        f">= {DUMP_STEPS_MIN} time steps = {DUMP_STEPS_MIN * d['timestep']:.3g} s")
+    # the steady window (steady_rows): the surface has drawn down by
+    # transient_widths x L and stays above b + L/4, and above the final height
+    h_clear = g["orifice_opening"] + 0.25 * L
+    h_open = g["fill_height"] - dr["transient_widths"] * L
+    h_end = d["H_end_estimate"]
+    if dr["duration"] is not None:
+        # the drawdown of a fixed duration is a planning estimate: allow it to be 50 % low
+        h_end = g["fill_height"] - 1.5 * (g["fill_height"] - h_end)
+    h_low = max(h_clear, h_end)
+    if h_open <= h_low:
+        raise CaseError(
+            f"drain.transient_widths = {dr['transient_widths']}: no steady window is left; the "
+            f"surface must draw down {dr['transient_widths'] * L:g} m from fill_height "
+            f"{g['fill_height']} m and still stay above {h_low:g} m (b + L/4 or the final "
+            f"height); allowed range is [0, {(g['fill_height'] - h_low) / L:.3g})")
 
 
 def rayleigh_time(radius: float, density: float, youngs: float, poisson: float) -> float:
@@ -276,5 +374,54 @@ def derive(p: dict) -> dict:
         "H_end_estimate": h_end,
         "Hhat_start": g["fill_height"] * B / L ** 2,
         "Hhat_end_estimate": h_end * B / L ** 2,
-        "particle_steps_estimate": n_est * (drain_steps + steps(0.5)),
+        # the fill settles for about 0.4 s; the drain's grain count falls linearly with H
+        "particle_steps_estimate": int(n_est * (steps(0.4) + drain_steps * 0.5 * (
+            1 + (h_end + g["orifice_height"]) / fill_depth))),
+        "dump_columns": list(DUMP_COLUMNS + (STRESS_COLUMNS if p["output"]["stresses"] else ())),
     }
+
+
+def speedup(np_: int) -> float:
+    if np_ <= 1:
+        return 1.0
+    if np_ == 2:
+        return SPEEDUP_TWO_RANKS
+    return EFFICIENCY_MANY_RANKS * np_
+
+
+def cost_estimate(derived: dict, np_: int) -> dict:
+    """Expected cost of a case from its derived values: particle-steps over the measured
+    throughput of this project's machines (THROUGHPUT_PER_RANK, SPEEDUP_TWO_RANKS)."""
+    ps = derived["particle_steps_estimate"]
+    wall = ps / (THROUGHPUT_PER_RANK * speedup(np_))
+    return {"grains": derived["grain_count_estimate"], "drain_steps": derived["drain_steps"],
+            "particle_steps": ps, "np": np_, "wall_time_s": wall, "core_hours": wall * np_ / 3600}
+
+
+def cost_line(name: str, derived: dict, np_: int) -> str:
+    c = cost_estimate(derived, np_)
+    h, m = divmod(int(c["wall_time_s"] // 60), 60)
+    return (f"[estimate] {name}: ~{c['grains']:,} grains, {c['drain_steps']:,} drain steps, "
+            f"{c['particle_steps']:.2e} particle-steps; expected wall time {h:d} h {m:02d} min "
+            f"on {np_} rank(s) ({c['core_hours']:.2f} core-hours)")
+
+
+def main(argv=None):
+    import argparse
+    import sys
+    ap = argparse.ArgumentParser(description="Cost of a case before running it")
+    ap.add_argument("case", nargs="+", help="case TOML file(s)")
+    ap.add_argument("--np", type=int, default=2)
+    a = ap.parse_args(argv)
+    if not 1 <= a.np <= 100000:
+        sys.exit(f"error: np = {a.np}: allowed range is [1, 100000]")
+    for path in a.case:
+        try:
+            case = load_case(path)
+        except CaseError as exc:
+            sys.exit(f"error: {exc}")
+        print(cost_line(case.name, case.derived, a.np))
+
+
+if __name__ == "__main__":
+    main()

@@ -32,7 +32,7 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 from .case import C_ESTIMATE, CaseError, load_case
-from .render import TEMPLATE, _AtTemplate, atomic_write, next_prime
+from .render import TEMPLATE, atomic_write, next_prime, render_template
 from .run import RunError, liggghts_command
 
 ROOT = Path(__file__).resolve().parent
@@ -124,7 +124,7 @@ def render_chute(info: dict, theta: float, run_dir) -> Path:
     values = {k: (f"{v:.8g}" if isinstance(v, float) else v) for k, v in values.items()}
     run_dir = Path(run_dir)
     (run_dir / "dumps").mkdir(parents=True, exist_ok=True)
-    atomic_write(run_dir / "in.chute", _AtTemplate(CHUTE_TEMPLATE.read_text()).substitute(values))
+    atomic_write(run_dir / "in.chute", render_template(CHUTE_TEMPLATE.read_text(), values))
     meta = {"theta_deg": theta, "D": D, "Lx": Lx, "Ly": Ly, "zbase": zbase, "n_grains": n,
             "timestep": dt, "density": p["grains"]["density"], "material": material(case),
             "material_from": c["material_from"], "columns": ["id", "type", "x", "y", "z", "vx", "vy", "vz",
@@ -163,8 +163,8 @@ def render_wallslide(info: dict, run_dir, theta: float = 20.0) -> Path:
     values = {k: (f"{v:.8g}" if isinstance(v, float) else v) for k, v in values.items()}
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
-    atomic_write(run_dir / "in.wallslide", _AtTemplate(CHUTE_TEMPLATE.with_name("in.wallslide.tmpl")
-                                                       .read_text()).substitute(values))
+    atomic_write(run_dir / "in.wallslide",
+                 render_template(CHUTE_TEMPLATE.with_name("in.wallslide.tmpl").read_text(), values))
     return run_dir / "in.wallslide"
 
 

@@ -29,6 +29,64 @@ class _AtTemplate(string.Template):
     delimiter = "@"  # LIGGGHTS itself uses ${...}
 
 
+class DeckError(ValueError):
+    """A rendered deck that could run something it should not."""
+
+
+# template keys whose value is several deck lines written by the harness itself
+MULTILINE_KEYS = frozenset({"template_fixes", "stress_setup"})
+
+# deck expressions of the dump columns named in dem_cases.case.DUMP_COLUMNS/STRESS_COLUMNS
+DUMP_NAMES = {c: c for c in ("id", "type", "x", "y", "z", "vx", "vy", "vz", "radius")}
+DUMP_NAMES.update({"sk_xx": "c_sk[1]", "sk_yy": "c_sk[2]", "sk_zz": "c_sk[3]", "sk_xz": "c_sk[5]",
+                   "sc_xx": "c_sc[1]", "sc_yy": "c_sc[2]", "sc_zz": "c_sc[3]", "sc_xz": "c_sc[5]",
+                   "wf_x": "v_wf_x", "wf_z": "v_wf_z", "wf_n": "v_wf_n"})
+STRESS_SETUP = [
+    "compute sk all stress/atom ke",
+    "compute sc all stress/atom pair",
+    "variable wf_x atom f_force_wall_front[1]+f_force_wall_back[1]",
+    "variable wf_z atom f_force_wall_front[3]+f_force_wall_back[3]",
+    "variable wf_n atom f_force_wall_front[2]-f_force_wall_back[2]",
+]
+
+
+def comment_text(text: str) -> str:
+    """Text safe inside a deck comment: printable ASCII only (LIGGGHTS ends a line only at
+    a newline) and no '&', which would continue the comment onto the next line."""
+    return "".join(ch if " " <= ch <= "~" and ch != "&" else "?" for ch in text)
+
+
+def render_template(template: str, values: dict) -> str:
+    """Substitute @{key} line by line. A value may span lines only for the keys in
+    MULTILINE_KEYS; a value placed in a comment line is passed through comment_text; and
+    no line of the result may be a `shell` command (LIGGGHTS executes it), whatever the
+    values hold."""
+    out = []
+    for n, line in enumerate(template.splitlines(), 1):
+        keys = {m.group("braced") or m.group("named")
+                for m in _AtTemplate.pattern.finditer(line) if m.group("braced") or m.group("named")}
+        vals = {}
+        for k in keys:
+            v = str(values[k])
+            if line.lstrip().startswith("#"):
+                v = comment_text(v)
+            elif "\n" in v and k not in MULTILINE_KEYS:
+                raise DeckError(f"template line {n}: value of @{{{k}}} spans lines: {v!r}")
+            vals[k] = v
+        out.append(_AtTemplate(line).substitute(vals) if keys else line)
+    text = "\n".join(out) + "\n"
+    check_deck(text)
+    return text
+
+
+def check_deck(text: str):
+    """Refuse a deck with a `shell` command: the harness's decks never need one."""
+    for n, line in enumerate(text.splitlines(), 1):
+        words = line.split()
+        if words and words[0].lower() == "shell":
+            raise DeckError(f"rendered deck line {n} is a shell command: {line!r}")
+
+
 def next_prime(n: int) -> int:
     """Smallest prime >= n: LIGGGHTS refuses random seeds that are not primes > 10000."""
     n = max(n, 10007)
@@ -123,6 +181,7 @@ def deck_text(case: Case) -> str:
     geo = geometry(case)
     c, num = p["contact"], p["numerics"]
     rolling = c["rolling_friction"] > 0
+    stresses = p["output"]["stresses"]
     seeds = [next_prime(num["seed"])]
     for _ in range(len(d["size_classes"]) + 2):
         seeds.append(next_prime(seeds[-1] + 1))
@@ -154,10 +213,13 @@ def deck_text(case: Case) -> str:
         rolling_property=("fix m5 all property/global coefficientRollingFriction peratomtypepair 3 "
                           + " ".join(["${mu_roll}"] * 9)) if rolling else "# (no rolling friction)",
         template_fixes="\n".join(tmpl_fixes), n_classes=len(classes), pdd_list=" ".join(pdd),
+        wall_store=" store_force yes" if stresses else "",
+        stress_setup="\n".join(STRESS_SETUP) if stresses else "# (no stress output: output.stresses = false)",
+        dump_columns=" ".join(DUMP_NAMES[c] for c in d["dump_columns"]),
         **{k: v for k, v in geo.items() if k != "meshes"},
     )
     values = {k: (f"{v:.8g}" if isinstance(v, float) else v) for k, v in values.items()}
-    return _AtTemplate(TEMPLATE.read_text()).substitute(values)
+    return render_template(TEMPLATE.read_text(), values)
 
 
 def atomic_write(path: Path, text: str):

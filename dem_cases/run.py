@@ -18,6 +18,8 @@ message and leaves no ``dumps.done``.
 from __future__ import annotations
 
 import argparse
+import ctypes
+import fcntl
 import json
 import os
 import re
@@ -30,6 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .case import steady_rows, surface_height_from_count
 from .render import atomic_write
 
 THERMO_COLS = ["step", "time", "atoms", "ke", "rke", "meter_mass", "meter_count",
@@ -40,11 +43,18 @@ class RunError(RuntimeError):
     pass
 
 
+class Interrupted(RunError):
+    """The runner was asked to stop (Ctrl-C, SIGTERM): LIGGGHTS has been stopped too."""
+
+
 def liggghts_command(np_: int, deck: str, variables: dict, log: str) -> list[str]:
     exe = shutil.which("liggghts")
     if exe is None:
         raise RunError("liggghts not found on PATH: run `make deps` (installs the Debian package)")
-    args = [exe, "-in", deck, "-log", log]
+    # LIGGGHTS's screen output to a pipe is block-buffered with one rank: the runner reads
+    # thermo rows as they come, so force line buffering (the decks also flush thermo)
+    stdbuf = shutil.which("stdbuf")
+    args = ([stdbuf, "-oL", "-eL"] if stdbuf else []) + [exe, "-in", deck, "-log", log]
     for k, v in variables.items():
         args += ["-var", k, str(v)]
     launcher = os.environ.get("SILO_MPIRUN")
@@ -58,6 +68,69 @@ def liggghts_command(np_: int, deck: str, variables: dict, log: str) -> list[str
     return mpirun + args
 
 
+def _die_with_parent():
+    """In the child before exec: SIGKILL when the runner dies, however it dies (Linux
+    prctl PR_SET_PDEATHSIG), so that LIGGGHTS never outlives the runner."""
+    try:
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGKILL)
+    except (OSError, AttributeError):
+        pass
+
+
+def spawn(cmd, cwd, pass_fds=()) -> subprocess.Popen:
+    """LIGGGHTS (or mpirun) in a session of its own, so that the whole process group can
+    be stopped, tied to the runner's life by the parent-death signal."""
+    return subprocess.Popen(cmd, cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            text=True, errors="replace", bufsize=1, start_new_session=True,
+                            preexec_fn=_die_with_parent, pass_fds=tuple(pass_fds))
+
+
+def stop_group(proc: subprocess.Popen, grace: float = 10.0):
+    """SIGTERM to the process group, SIGKILL after `grace` seconds."""
+    for sig, wait in ((signal.SIGTERM, grace), (signal.SIGKILL, None)):
+        try:
+            os.killpg(proc.pid, sig)
+        except ProcessLookupError:
+            break
+        try:
+            proc.wait(timeout=wait)
+            break
+        except subprocess.TimeoutExpired:
+            continue
+
+
+class RunLock:
+    """An exclusive lock on runs/<case>/run.lock for the life of a run. LIGGGHTS inherits
+    the lock's descriptor, so the lock is held while any process of the run lives, even
+    one orphaned by a killed runner: a second runner in the same directory is refused."""
+
+    def __init__(self, run_dir: Path):
+        self.path = run_dir / "run.lock"
+        self.file = None
+
+    def __enter__(self):
+        self.file = open(self.path, "a+")
+        try:
+            fcntl.flock(self.file, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            self.file.seek(0)
+            who = self.file.read().strip() or "unknown pid"
+            self.file.close()
+            raise RunError(f"another run is live in {self.path.parent} ({who}); wait for it to "
+                           "end or stop it before starting this one") from None
+        self.file.seek(0)
+        self.file.truncate()
+        self.file.write(f"runner pid {os.getpid()}\n")
+        self.file.flush()
+        return self
+
+    def fileno(self) -> int:
+        return self.file.fileno()
+
+    def __exit__(self, *exc):
+        self.file.close()
+
+
 def _fmt_time(s: float) -> str:
     s = max(int(s), 0)
     return f"{s // 3600:d}:{s % 3600 // 60:02d}:{s % 60:02d}"
@@ -65,6 +138,16 @@ def _fmt_time(s: float) -> str:
 
 def step_of(path: Path) -> int:
     return int(path.name.split(".")[1])
+
+
+def resume_point(restarts, recorded_steps):
+    """The newest drain restart whose step has a recorded thermo row (the meter's totals
+    there), and how many newer restarts lack one; (None, n) when none has."""
+    recorded = {int(round(s)) for s in recorded_steps}
+    usable = [r for r in sorted(restarts, key=step_of) if step_of(r) in recorded]
+    if not usable:
+        return None, len(restarts)
+    return usable[-1], sum(step_of(r) > step_of(usable[-1]) for r in restarts)
 
 
 def surface_height(x, z, r, xmin, xmax, D):
@@ -88,24 +171,9 @@ def max_overlap(pos, r):
     return float(max((r[pairs[:, 0]] + r[pairs[:, 1]] - d).max(), 0.0))
 
 
-def steady_rows(params, H, H0):
-    """The steady drain, given the mean surface height H (m, array) and its height H0 at
-    the opening: the surface has drawn down by drain.transient_widths x L (the paper's
-    transient, section 3) and H is at least b + L/4, so that the tilted surface (about
-    27 deg) stays clear of the orifice; below that the outflow slows. Shared by the runner
-    and analysis.coarse_grain."""
-    g = params["geometry"]
-    H = np.asarray(H, float)
-    clear = H >= g["orifice_opening"] + 0.25 * g["width"]
-    drawn = H0 - H >= params["drain"].get("transient_widths", 1.0) * g["width"]
-    return clear & drawn
-
-
 def steady_window(params, fill, atoms):
     """steady_rows with H estimated from the grain count at the fill's packing."""
-    zf = -params["geometry"]["orifice_height"]
-    H = zf + (fill["fill_height"] - zf) * np.asarray(atoms, float) / fill["atoms"]
-    return steady_rows(params, H, fill["fill_height"])
+    return steady_rows(params, surface_height_from_count(params, fill, atoms), fill["fill_height"])
 
 
 def outflow_checks(params, fill, outflow):
@@ -187,24 +255,29 @@ class Runner:
             end_step = fill["step"] + 20 * d["drain_steps"]  # generous cap, the height stops it
         restarts = sorted((self.dir / "restart").glob("drain.*.restart"), key=step_of)
         thermo_path = self.dir / "thermo.txt"
-        if restarts:
-            start = restarts[-1]
+        prev = np.loadtxt(thermo_path, ndmin=2) if thermo_path.exists() and restarts else np.empty((0, 1))
+        # a restart can be resumed only with the meter's totals at its step, i.e. its
+        # thermo row; a restart written just before a kill may have none (the row follows it)
+        start, skipped = resume_point(restarts, prev[:, 0] if prev.size else [])
+        usable = start is not None
+        if usable:
             s0 = step_of(start)
-            self.say(f"[drain] resuming {self.dir.name} from step {s0}")
+            self.say(f"[drain] resuming {self.dir.name} from step {s0}"
+                     + (f" ({skipped} later restart(s) without a thermo row discarded)" if skipped else ""))
         else:
+            if restarts:
+                self.say(f"[drain] none of the {len(restarts)} drain restarts of {self.dir.name} has "
+                         "its thermo row: the drain starts again from the filled silo")
             start = self.dir / "restart/filled.restart"
             s0 = fill["step"]
-        # frames after the restart are rewritten by this run; earlier ones stay
+        # frames and restarts after the starting point are rewritten by this run
         for f in (self.dir / "dumps").glob("dump.*.bin"):
             if step_of(f) > s0:
                 f.unlink()
         for f in restarts:
             if step_of(f) > s0:
                 f.unlink()
-        rows = []
-        if thermo_path.exists() and restarts:
-            prev = np.loadtxt(thermo_path, ndmin=2)
-            rows = [list(r) for r in prev if r[0] <= s0]
+        rows = [list(r) for r in prev if r[0] <= s0] if usable else []
         # the thermo history is appended as it arrives, so that a killed run keeps it
         np.savetxt(thermo_path, np.array(rows).reshape(-1, len(THERMO_COLS)),
                    header=" ".join(THERMO_COLS), fmt="%.10g")
@@ -213,6 +286,7 @@ class Runner:
         self._fill = fill
         self._n_stop = n_stop
         self._meter_offset = None
+        self._resumed = bool(usable)
         t0 = time.time()
         out = self._liggghts({"stage": 2, "restart_file": str(start.relative_to(self.dir)),
                               "end_step": end_step, "n_stop": n_stop},
@@ -240,7 +314,7 @@ class Runner:
                 "particle_steps_per_s": float(np.mean(rows[rows[:, 0] > s0, 2]) * steps_run / wall)
                 if steps_run else None,
                 "end_step": int(rows[-1, 0]), "grains_left": int(rows[-1, 2]),
-                "resumed_from": s0 if restarts else None, "density": rho,
+                "resumed_from": s0 if usable else None, "density": rho,
                 "outflow_rate_kg_s": mdot, "outflow_linearity_R2": r2,
                 "steady_window_s": win,
                 "settled_solid_fraction": fill["solid_fraction"],
@@ -269,9 +343,7 @@ class Runner:
 
     def _liggghts(self, variables, log, total_steps, stage, first_step=0):
         cmd = liggghts_command(self.np, "in.silo", variables, log)
-        proc = subprocess.Popen(cmd, cwd=self.dir, stdout=subprocess.PIPE,
-                                stderr=subprocess.STDOUT, text=True, errors="replace", bufsize=1,
-                                start_new_session=True)
+        proc = spawn(cmd, self.dir, pass_fds=[self._lock.fileno()])
         lines, t0, last = [], time.time(), 0.0
         dt = self.derived["timestep"]
         num_re = re.compile(r"^\s*\d+(\s+[-+0-9.eE]+){%d}\s*$" % (len(THERMO_COLS) - 1))
@@ -291,8 +363,15 @@ class Runner:
                     row[1] = row[0] * dt
                     if self._meter_offset is None:
                         base = [r for r in self._rows if r[0] == row[0]]
-                        self._meter_offset = ([base[0][k] - row[k] for k in (5, 6, 7, 8)]
-                                              if base else [0.0] * 4)
+                        if base:
+                            self._meter_offset = [base[0][k] - row[k] for k in (5, 6, 7, 8)]
+                        elif not self._resumed:
+                            self._meter_offset = [0.0] * 4   # a fresh meter at the gate's opening
+                        else:
+                            raise RunError(f"resumed run of {self.dir.name}: no recorded thermo row "
+                                           f"at step {int(row[0])}, so the meter's totals cannot be "
+                                           "continued; delete its newest restart/drain.*.restart "
+                                           "to resume from an earlier one")
                     for k, off in zip((5, 6, 7, 8), self._meter_offset):
                         row[k] += off
                     if self._rows and row[0] <= self._rows[-1][0]:
@@ -326,8 +405,7 @@ class Runner:
                              f"t = {step * dt:.3f} s{extra}, wall {_fmt_time(now - t0)}{eta}")
             proc.wait()
         except BaseException:
-            os.killpg(proc.pid, signal.SIGTERM)
-            proc.wait()
+            stop_group(proc)
             raise
         if proc.returncode != 0:
             tail = "".join(lines[-5:])
@@ -349,6 +427,18 @@ class Runner:
                 f.unlink()
 
     def run(self):
+        try:
+            with RunLock(self.dir) as self._lock:
+                self._run()
+        except PermissionError as exc:
+            raise RunError(f"cannot write in the run directory {self.dir}: {exc.strerror} "
+                           f"({exc.filename})") from None
+        finally:
+            self._lock = None
+
+    def _run(self):
+        for f in self.dir.glob("restart_forced_liggghts_*.data"):
+            f.unlink()   # written by LIGGGHTS decks of older versions on SIGTERM; never used
         stamp = self.dir / "deck.sha"
         if not stamp.exists() or stamp.read_text().strip() != self.deck_hash():
             self.clean()
@@ -364,6 +454,8 @@ class Runner:
             os.utime(self.dir / "dumps.done")
             self.say(f"{self.dir.name}: already complete for this deck (dumps.done)")
             return
+        from .case import cost_line
+        self.say(cost_line(self.dir.name, self.derived, self.np))
         fill = self.fill()
         self.drain(fill)
 
@@ -373,8 +465,21 @@ def main(argv=None):
     ap.add_argument("run_dir")
     ap.add_argument("--np", type=int, default=int(os.environ.get("NP", "1")), help="MPI ranks")
     a = ap.parse_args(argv)
+
+    def _terminate(signum, frame):
+        raise Interrupted(f"stopped by signal {signal.Signals(signum).name}")
+
+    signal.signal(signal.SIGTERM, _terminate)   # scancel, kill: stop LIGGGHTS, then exit
     try:
         Runner(a.run_dir, a.np).run()
+    except KeyboardInterrupt:
+        print(f"\ninterrupted: LIGGGHTS stopped; `make run` (or the same command) resumes from "
+              f"the newest restart in {a.run_dir}/restart", file=sys.stderr)
+        sys.exit(130)
+    except Interrupted as exc:
+        print(f"{exc}: LIGGGHTS stopped; the same command resumes from the newest restart",
+              file=sys.stderr)
+        sys.exit(143)
     except (RunError, ValueError, FileNotFoundError) as exc:
         sys.exit(f"error: {exc}")
 

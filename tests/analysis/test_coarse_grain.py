@@ -102,7 +102,7 @@ def test_bad_input(tmp_path, rng):
     bad = [(s, d.copy()) for s, d in frames]
     bad[3][1][10, 7] = np.nan
     write_binary(tmp_path / "nan.bin", bad)
-    with pytest.raises(ValueError, match="NaN"):
+    with pytest.raises(ValueError, match="step .*: 1 non-finite values in column 'vz'"):
         cg.coarse_grain(case_info(), str(tmp_path / "nan.bin"), tmp_path / "o.h5", quiet=True)
     # grains outside the silo / a case that does not match the dumps
     write_binary(tmp_path / "ok.bin", frames)

@@ -95,8 +95,9 @@ def test_empty_glob_and_missing_column(tmp_path, frames):
 
 
 def test_text_blank_tail_empty_file_and_one_frame_per_file(tmp_path, frames):
-    # trailing blank lines end the file cleanly; an empty file (a dump just created) has
-    # no frames; one file per frame reads the same as one file holding them all
+    # trailing blank lines end the file cleanly; an empty file is an error (a frame lost)
+    # unless it is the last of a run still writing; one file per frame reads the same as
+    # one file holding them all
     write_text(tmp_path / "all.txt", frames)
     with open(tmp_path / "all.txt", "a") as fh:
         fh.write("\n\n   \n")
@@ -105,7 +106,81 @@ def test_text_blank_tail_empty_file_and_one_frame_per_file(tmp_path, frames):
         write_text(tmp_path / f"dump.{s}.txt", [(s, d)])
     whole = list(dumps.read_frames(tmp_path / "all.txt"))
     split = list(dumps.read_frames(str(tmp_path / "dump.*.txt")))
-    assert list(dumps.read_frames(tmp_path / "empty.txt")) == []
+    with pytest.raises(dumps.DumpError, match="empty.txt: the file is empty"):
+        list(dumps.read_frames(tmp_path / "empty.txt"))
+    assert list(dumps.read_frames(tmp_path / "empty.txt", allow_partial_last=True)) == []
     assert [f.step for f in whole] == [f.step for f in split] == [s for s, _ in frames]
     for a, b in zip(whole, split):
         assert np.array_equal(a.data, b.data)
+
+
+def test_garbage_token_is_an_error_not_nan(tmp_path, frames):
+    write_text(tmp_path / "t.txt", frames)
+    lines = (tmp_path / "t.txt").read_text().splitlines(keepends=True)
+    parts = lines[12].split()
+    parts[8] = "0.0005x"                     # the radius of grain 3 of frame 0 (9 header lines)
+    lines[12] = " ".join(parts) + " \n"
+    (tmp_path / "g.txt").write_text("".join(lines))
+    with pytest.raises(dumps.DumpError, match=r"g\.txt: frame 0 \(step 0\): value 35 \(grain 3, column 8\) "
+                                              r"is not a number: b'0.0005x'"):
+        list(dumps.read_frames(tmp_path / "g.txt"))
+
+
+@pytest.mark.parametrize("col", ["radius", "y"])
+def test_non_finite_value_in_any_column(tmp_path, frames, col):
+    bad = [(s, d.copy()) for s, d in frames]
+    bad[2][1][5, COLUMNS.index(col)] = np.inf if col == "y" else np.nan
+    write_binary(tmp_path / "b.bin", bad)
+    write_text(tmp_path / "b.txt", bad)
+    for f in ("b.bin", "b.txt"):
+        with pytest.raises(dumps.DumpError, match=rf"frame 2 \(step 2000\): 1 non-finite values in column '{col}'"):
+            list(dumps.read_frames(str(tmp_path / f)))
+
+
+def test_text_cut_inside_header_or_last_number(tmp_path, frames):
+    write_text(tmp_path / "t.txt", frames)
+    txt = (tmp_path / "t.txt").read_text()
+    last = txt.rindex("ITEM: TIMESTEP")
+    # cut inside the last frame's header (after its box bounds started)
+    head_cut = txt[: txt.index("ITEM: BOX BOUNDS", last) + 30]
+    (tmp_path / "h.txt").write_text(head_cut)
+    with pytest.raises(dumps.DumpError, match=r"h\.txt: frame 3 is truncated inside its header"):
+        list(dumps.read_frames(tmp_path / "h.txt"))
+    assert len(list(dumps.read_frames(tmp_path / "h.txt", allow_partial_last=True))) == 3
+    # cut inside the very last number: the value count is complete, the value is wrong
+    body_cut = txt.rstrip(" \n")[:-3]
+    (tmp_path / "n.txt").write_text(body_cut)
+    with pytest.raises(dumps.DumpError, match=r"n\.txt: frame 3 \(step 3000\) is truncated: .*the last line cut"):
+        list(dumps.read_frames(tmp_path / "n.txt"))
+    ok = list(dumps.read_frames(tmp_path / "n.txt", allow_partial_last=True))
+    assert [f.step for f in ok] == [0, 1000, 2000]
+
+
+def test_binary_negative_chunk_count_in_headers_and_frames(tmp_path, frames):
+    write_binary(tmp_path / "m.bin", frames[:2])
+    raw = bytearray((tmp_path / "m.bin").read_bytes())
+    head = dumps._HEAD.size
+    raw[head:head + 4] = (-5).to_bytes(4, "little", signed=True)   # frame 0, first chunk
+    (tmp_path / "neg.bin").write_bytes(bytes(raw))
+    for reader in (lambda p: list(dumps.read_frames(p)), dumps.frame_headers):
+        with pytest.raises(dumps.DumpError, match=r"neg\.bin: frame 0 \(step 0\) is corrupt \(chunk count -5\)"):
+            reader(str(tmp_path / "neg.bin"))
+
+
+def test_empty_file_inside_a_run_and_changing_columns(tmp_path, frames):
+    for s, d in frames:
+        write_text(tmp_path / f"dump.{s}.txt", [(s, d)])
+    (tmp_path / "dump.1000.txt").write_bytes(b"")
+    with pytest.raises(dumps.DumpError, match=r"dump\.1000\.txt: the file is empty"):
+        list(dumps.read_frames(str(tmp_path / "dump.*.txt")))
+    write_text(tmp_path / "dump.1000.txt", [(1000, frames[1][1][:, :8])], columns=COLUMNS[:8])
+    with pytest.raises(dumps.DumpError, match=r"dump\.1000\.txt: frame at step 1000 has columns .* the first frame had"):
+        list(dumps.read_frames(str(tmp_path / "dump.*.txt")))
+
+
+def test_frame_headers_agree_with_frames(tmp_path, frames):
+    write_binary(tmp_path / "m.bin", frames)
+    write_text(tmp_path / "m.txt", frames)
+    for f in ("m.bin", "m.txt"):
+        h = dumps.frame_headers(str(tmp_path / f))
+        assert h.tolist() == [[s, len(d)] for s, d in frames]

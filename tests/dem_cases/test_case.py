@@ -20,6 +20,7 @@ orifice_height = 0.003
 diameter = 0.001
 [drain]
 duration = 0.5
+transient_widths = 0.2
 """
 
 
@@ -78,11 +79,43 @@ def test_missing_key():
         parse_case(BASE.replace("gap = 0.004\n", ""))
 
 
-def test_rayleigh_time_closed_form():
-    # T_R = pi r sqrt(rho/G) / (0.1631 nu + 0.8766), G = E / (2 (1 + nu))
-    r, rho, E, nu = 5e-4, 2450.0, 2.5e7, 0.25
-    G = E / 2.5
-    assert rayleigh_time(r, rho, E, nu) == pytest.approx(math.pi * r * math.sqrt(rho / G) / (0.1631 * nu + 0.8766))
+def test_rayleigh_time_against_the_rayleigh_wave_equation():
+    """Independent answer: the Rayleigh wave speed c_R solves
+    (2 - x)^2 = 4 sqrt(1 - x) sqrt(1 - x k), x = (c_R/c_s)^2, k = (c_s/c_p)^2 = (1 - 2 nu)/(2 - 2 nu),
+    and the Rayleigh time is the transit of that wave across a radius, pi r / c_R
+    (Thornton's definition). The closed form 0.1631 nu + 0.8766 approximates c_R/c_s to
+    better than 0.5 % for 0 <= nu <= 0.5."""
+    from scipy.optimize import brentq
+    r, rho, E = 5e-4, 2450.0, 2.5e7
+    for nu in (0.0, 0.25, 0.3, 0.45):
+        G = E / (2 * (1 + nu))
+        k = (1 - 2 * nu) / (2 - 2 * nu)
+        x = brentq(lambda x: (2 - x) ** 2 - 4 * math.sqrt(1 - x) * math.sqrt(1 - x * k), 0.3, 0.99)
+        c_r = math.sqrt(x) * math.sqrt(G / rho)
+        assert rayleigh_time(r, rho, E, nu) == pytest.approx(math.pi * r / c_r, rel=5e-3)
+
+
+@pytest.mark.parametrize("section,key,value,match", [
+    ("drain", "transient_widths", "2.0", r"drain\.transient_widths = 2\.0: no steady window is left"),
+    ("numerics", "dump_interval", "1e-5", r"numerics\.dump_interval = 1e-05: allowed range is >= 100 time steps"),
+])
+def test_cases_that_cannot_work_are_refused_before_running(section, key, value, match):
+    with pytest.raises(CaseError, match=match):
+        parse_case(edit(section, key, value))
+
+
+def test_a_silo_too_large_to_run_is_refused():
+    # 10 m wide, 0.5 m gap: about 2e8 grains
+    text = edit("geometry", "width", "10.0").replace("gap = 0.004", "gap = 0.5")
+    with pytest.raises(CaseError, match=r"about [0-9,]+ grains; allowed range is \[1, 10,000,000\]"):
+        parse_case(text)
+
+
+def test_orifice_as_high_as_the_fill_is_refused():
+    # b = 34 mm in a fill of 40 mm: the steady window (H >= b + L/4) never opens
+    text = edit("geometry", "orifice_opening", "0.034")
+    with pytest.raises(CaseError, match=r"drain\.transient_widths = .*: no steady window is left"):
+        parse_case(text)
 
 
 def test_derived_values():

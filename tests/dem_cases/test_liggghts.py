@@ -80,44 +80,77 @@ def test_grains_leave_only_through_orifice(tiny_run):
     assert (last["x"] >= last.box[0, 0]).all() and (last["x"] <= last.box[0, 1]).all()
 
 
-def test_resume_after_kill(tiny_run, tmp_path):
+def live_liggghts_in(d: Path) -> list[int]:
+    """Pids of LIGGGHTS or mpirun processes (not zombies) working in directory d."""
+    pids = []
+    for proc in Path("/proc").iterdir():
+        if not proc.name.isdigit():
+            continue
+        try:
+            state = (proc / "stat").read_text().rsplit(")", 1)[1].split()[0]
+            cmd = (proc / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
+            cwd = os.readlink(proc / "cwd")
+        except OSError:
+            continue
+        if state != "Z" and ("liggghts" in cmd or "mpirun" in cmd) and cwd == str(d):
+            pids.append(int(proc.name))
+    return pids
+
+
+# (ranks, signal to the runner alone): a SIGKILL of the runner must take LIGGGHTS with it
+# (parent-death signal), Ctrl-C must stop it cleanly; with one rank LIGGGHTS writes to a
+# block-buffered pipe unless forced to line-buffer, which broke resuming
+@pytest.mark.parametrize("np_,sig", [(2, signal.SIGKILL), (1, signal.SIGKILL), (1, signal.SIGINT)],
+                         ids=["np2-kill", "np1-kill", "np1-ctrl-c"])
+def test_resume_after_kill(tiny_run, tmp_path, np_, sig):
     d = tmp_path / "killed"
     render(load_case(CASE), d)
     env = dict(os.environ, PYTHONPATH=str(ROOT))
-    p = subprocess.Popen([sys.executable, "-m", "dem_cases.run", str(d), "--np", "2"], cwd=ROOT,
-                         env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                         start_new_session=True)
+    p = subprocess.Popen([sys.executable, "-m", "dem_cases.run", str(d), "--np", str(np_)], cwd=ROOT,
+                         env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     deadline = time.time() + 300
     while time.time() < deadline:
         if len(list((d / "restart").glob("drain.*.restart"))) >= 2:
             break
         time.sleep(0.2)
-    os.killpg(p.pid, signal.SIGKILL)
-    p.wait()
-    assert not (d / "dumps.done").exists()   # an interrupted run never looks complete
-    Runner(d, np_=2, quiet=True).run()
+    os.kill(p.pid, sig)                         # the runner only, as make or a shell would
+    err = p.communicate(timeout=60)[1]
+    if sig == signal.SIGINT:
+        assert p.returncode == 130 and "resumes from the newest restart" in err
+        assert "Traceback" not in err
+    deadline = time.time() + 10                 # the ranks need a moment to notice
+    while live_liggghts_in(d) and time.time() < deadline:
+        time.sleep(0.2)
+    assert live_liggghts_in(d) == []            # LIGGGHTS did not outlive its runner
+    assert not (d / "dumps.done").exists()      # an interrupted run never looks complete
+    Runner(d, np_=np_, quiet=True).run()
     assert (d / "dumps.done").is_file()
+    assert not list(d.glob("restart_forced_*"))
     info = json.loads((d / "run.json").read_text())
     assert info["resumed_from"] is not None
     ref = sorted(p.name for p in (tiny_run / "dumps").glob("dump.*.bin"))
     got = sorted(p.name for p in (d / "dumps").glob("dump.*.bin"))
     assert got == ref                           # no frame lost, none duplicated
     s0 = info["resumed_from"]
-    for name in ref:
-        a = (tiny_run / "dumps" / name).read_bytes()
-        b = (d / "dumps" / name).read_bytes()
-        if int(name.split(".")[1]) <= s0:
-            assert a == b                       # frames before the restart: identical
-    # After the restart the trajectories part bit by bit: LIGGGHTS rebuilds its neighbour
-    # lists in another order and a dense granular flow amplifies round-off within a few
-    # milliseconds. What must carry over is the flow: the grains left in the last frame
-    # agree to within 10 % of those discharged after the restart (4 % measured; the
-    # discharge of a 7 D orifice fluctuates by a few per cent over 0.4 s).
+    if np_ == 2:                                # same decomposition as the reference run
+        for name in ref:
+            if int(name.split(".")[1]) <= s0:   # frames before the restart: identical
+                assert (tiny_run / "dumps" / name).read_bytes() == (d / "dumps" / name).read_bytes()
+    # After the restart (and with another rank count, from the start) the trajectories
+    # part bit by bit: LIGGGHTS rebuilds its neighbour lists in another order and a dense
+    # granular flow amplifies round-off within a few milliseconds. What must carry over
+    # is the flow: the grains left in the last frame agree to within 10 % of those
+    # discharged after the restart (4 % measured; the discharge of a 7 D orifice
+    # fluctuates by a few per cent over 0.4 s).
     end = last_name(ref)
     discharged = natoms(tiny_run, f"dump.{s0}.bin") - natoms(tiny_run, end)
     assert abs(natoms(d, end) - natoms(tiny_run, end)) <= 0.1 * discharged
     th = np.loadtxt(d / "thermo.txt")
     assert (np.diff(th[:, 0]) > 0).all()       # thermo history without repeats
+    # the meter continued from its totals: every grain missing is counted (none lost)
+    fill = json.loads((d / "fill.json").read_text())
+    counted = th[:, 6] + th[:, 8]
+    assert ((fill["atoms"] - th[:, 2]) <= counted).all() and (counted - (fill["atoms"] - th[:, 2])).max() <= 20
 
 
 def last_name(names):

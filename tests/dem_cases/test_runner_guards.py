@@ -76,3 +76,69 @@ def test_undecodable_output_does_not_hide_the_error(tmp_path, monkeypatch):
     with pytest.raises(run_mod.RunError, match="Illegal pair_style"):
         Runner(tmp_path / "run", np_=1, quiet=True).run()
     assert not (tmp_path / "run" / "fill.json").exists()
+
+
+def test_resume_point_needs_the_thermo_row(tmp_path):
+    """A restart written just before a kill has no thermo row yet (LIGGGHTS prints the row
+    after writing the restart): resuming must go back to the newest restart with a row."""
+    from dem_cases.run import resume_point
+    r = [tmp_path / f"drain.{s}.restart" for s in (1000, 2000, 3000)]
+    assert resume_point(r, [900, 1000, 1500, 2000, 2500]) == (r[1], 1)
+    assert resume_point(r, [1000, 2000, 3000.0]) == (r[2], 0)
+    assert resume_point(r, [500]) == (None, 3)
+    assert resume_point([], [1000]) == (None, 0)
+
+
+def fake_liggghts(tmp_path, monkeypatch, script: str):
+    import stat
+    fake = tmp_path / "bin" / "liggghts"
+    fake.parent.mkdir(exist_ok=True)
+    fake.write_text("#!/bin/sh\n" + script)
+    fake.chmod(fake.stat().st_mode | stat.S_IEXEC)
+    monkeypatch.setenv("PATH", f"{fake.parent}:{os.environ['PATH']}")
+    monkeypatch.delenv("SILO_MPIRUN", raising=False)
+
+
+def test_resume_refuses_a_zero_meter_offset(tmp_path, monkeypatch):
+    """A resumed drain whose first thermo row has no recorded counterpart stops with a
+    message instead of restarting the meter from zero (which reported hundreds of grains
+    'lost' on every retry)."""
+    fake_liggghts(tmp_path, monkeypatch,
+                  "echo '5000 0.1 900 0 0 0 0 0 0 0.03 0'\necho 'SILO-DRAINED step 5000'\n")
+    render(load_case(CASE), tmp_path / "run")
+    r = Runner(tmp_path / "run", np_=1, quiet=True)
+    r._fill, r._rows, r._n_stop, r._resumed, r._meter_offset = {"atoms": 1000, "time": 0.0}, [], 0, True, None
+    r._thermo_file = open(tmp_path / "thermo.txt", "w")
+
+    class Lock:
+        def fileno(self):
+            return r._thermo_file.fileno()
+    r._lock = Lock()
+    with pytest.raises(RunError, match="no recorded thermo row at step 5000, so the meter's totals cannot be continued"):
+        r._liggghts({"stage": 2}, "log.drain.x", total_steps=10000, stage="drain", first_step=4000)
+
+
+def test_a_second_run_in_the_same_directory_is_refused(tmp_path):
+    from dem_cases.run import RunLock
+    render(load_case(CASE), tmp_path)
+    with RunLock(tmp_path):
+        with pytest.raises(RunError, match="another run is live in .*runner pid"):
+            Runner(tmp_path, np_=1, quiet=True).run()
+
+
+def test_read_only_run_directory_gives_a_message(tmp_path, monkeypatch):
+    import dem_cases.run as run_mod
+    render(load_case(CASE), tmp_path)
+    if os.geteuid() == 0:
+        # root writes anywhere: make the first write in the run directory fail as it
+        # would for a user without write permission
+        def refuse(self):
+            raise PermissionError(13, "Permission denied", str(self.path))
+        monkeypatch.setattr(run_mod.RunLock, "__enter__", refuse)
+    else:
+        os.chmod(tmp_path, 0o555)
+    try:
+        with pytest.raises(RunError, match=r"cannot write in the run directory .*Permission denied .*run\.lock"):
+            Runner(tmp_path, np_=1, quiet=True).run()
+    finally:
+        os.chmod(tmp_path, 0o755)
