@@ -32,6 +32,8 @@ from . import dumps as dmp
 from . import fields as fl
 from .grid import Accumulator, Grid
 
+G = 9.81
+
 VERSION_FALLBACK = "unknown"
 
 
@@ -79,181 +81,346 @@ class Progress:
               f"ETA {eta:.0f} s", flush=True)
 
 
-def coarse_grain(case_info, dumps, out, kernel="gaussian", width=None, cell=None,
-                 n_windows=4, deep_margin=None, columns=None,
-                 allow_partial_last=False, quiet=False, outflow=None, run_info=None):
-    p, d = case_info["params"], case_info["derived"]
-    g = p["geometry"]
-    D = p["grains"]["diameter"]
-    L, B = g["width"], g["gap"]
-    side = g["orifice"] == "side"
-    zf = -g["orifice_height"]
-    xlo, xhi = (-L, 0.0) if side else (-L, L)
-    span = xhi - xlo
-    dt = d["timestep"]
-    cell = cell or D
-    width = width if width is not None else 0.5 * D
-    if kernel not in ("bins", "gaussian"):
-        raise ValueError(f"kernel = {kernel!r}: allowed values are bins, gaussian")
-    if not (0.2 * D <= cell <= 0.25 * L):
-        raise ValueError(f"cell = {cell!r} m: allowed range is [0.2 D, L/4] = [{0.2 * D:g}, {0.25 * L:g}] m")
-    if not (1 <= n_windows <= 50):
-        raise ValueError(f"n_windows = {n_windows!r}: allowed range is [1, 50]")
-    if columns is None:   # the run's own dump columns (case.json), else the plain set
-        columns = tuple(d.get("dump_columns", dmp.HARNESS_COLUMNS))
-    files = dmp.expand(dumps)
-    heads = dmp.frame_headers(files, columns, allow_partial_last)
-    if len(heads) < 3:
-        raise ValueError(f"dumps = {dumps!r}: {len(heads)} frames; at least 3 are needed")
-    first = next(dmp.read_frames(files[:1], columns, False))
-    for name in dmp.REQUIRED:
-        first[name]  # raises DumpError naming the column
-    r_case = 0.5 * D
-    rad = first["radius"] if first.has("radius") else np.full(first.natoms, r_case)
-    v_mean = float(np.mean(4 / 3 * np.pi * rad ** 3))
-    # the frames must belong to this case: grains inside the silo's box
-    x0, z0 = first["x"], first["z"]
-    if first.has("y"):
-        y0 = first["y"]
-        if (y0 < -0.5 * D).any() or (y0 > B + 0.5 * D).any():
-            raise ValueError(f"dumps: grains at y outside the gap [0, {B}] m: the dumps do not "
-                             f"match case {p['case']['name']!r}")
-    if (x0 < xlo - 5 * D).any() or (x0 > xhi + 5 * D).any() or (z0 < zf - 10 * D).any():
-        raise ValueError(f"dumps: grains outside the silo X in [{xlo}, {xhi}] m, Z >= {zf} m: "
-                         f"the dumps do not match case {p['case']['name']!r}")
-    # bulk solid fraction of the first frame (interior, 3 D from floor and surface)
-    Hfirst = np.percentile(z0 + rad, 99.5)
-    inner = (z0 > zf + 3 * D) & (z0 < Hfirst - 4 * D) & (x0 > xlo + D) & (x0 < xhi - D)
-    c0 = float(np.sum(4 / 3 * np.pi * rad[inner] ** 3) /
-               ((Hfirst - 4 * D - zf - 3 * D) * (span - 2 * D) * B))
-    if not 0.3 < c0 < 0.75:
-        raise ValueError(f"bulk solid fraction of the first frame is {c0:.3f}: expected a settled "
-                         "bed (0.3-0.75); the first dump must be a packed silo")
-    t = heads[:, 0] * dt
-    H = zf + heads[:, 1] * v_mean / (span * B * c0)
-    drawdown = H[0] - H
-    tw = p["drain"].get("transient_widths", 1.0)
-    # the steady window: after the transient and while the surface is clear of the orifice
-    # (the runner's rule, here with H from the grain count at the measured c0)
-    steady = np.flatnonzero(steady_rows(p, H, H[0]))
-    if len(steady) < 3:
-        raise ValueError(f"the surface drew down only {drawdown.max() * 1e3:.1f} mm, less than "
-                         f"drain.transient_widths x L = {tw * L * 1e3:.1f} mm plus 3 frames: "
-                         "no steady window; drain longer or lower drain.transient_widths")
-    i0, i1 = steady[0], steady[-1]
-    hdot, h_icpt = np.polyfit(t[i0:i1 + 1], H[i0:i1 + 1], 1)
-    # grids
-    deep_margin = deep_margin if deep_margin is not None else 0.5 * L + 3 * D
-    top = float(H[i0]) - deep_margin
-    deep_grid = Grid.regular(xlo, xhi, 0.0, max(top, 2 * cell), cell, cell, B)
-    win_grid = Grid.regular(xlo, xhi, -0.6 * L, 0.4 * L, cell, cell, B)
-    deep = Accumulator(deep_grid, kernel, width)
-    front = Accumulator(deep_grid, kernel, width)
-    edges = np.linspace(t[i0], t[i1] + 1e-12, n_windows + 1)
-    wins = [Accumulator(win_grid, kernel, width) for _ in range(n_windows)]
-    win_frames = [[] for _ in range(n_windows)]
-    zc = np.repeat(deep_grid.z[:, None], deep_grid.shape[1], axis=1).ravel()
-    prog = Progress("coarse-grain", i1 + 1 - i0, quiet)
-    total_in_frames = 0.0
-    k = 0
-    for j, fr in enumerate(dmp.read_frames(files, columns, allow_partial_last)):
-        if j > i1:
-            break
-        if j < i0:
+def check_provenance(case_info, files) -> str:
+    """The dumps must be this case's: a run directory (the parent of the dumps' folder)
+    holds the case.json it was rendered from; every parameter must match. Returns what
+    was checked, for the output's attributes."""
+    run_dirs = sorted({Path(f).resolve().parent.parent for f in files})
+    checked = []
+    for rd in run_dirs:
+        cj = rd / "case.json"
+        if not cj.is_file():
             continue
-        x, z, u, w = fr["x"], fr["z"], fr["vx"], fr["vz"]
-        if not (np.isfinite(x).all() and np.isfinite(z).all() and np.isfinite(u).all()
-                and np.isfinite(w).all()):
-            raise ValueError(f"{fr.source}: frame at step {fr.step} contains NaN or inf")
-        r = fr["radius"] if fr.has("radius") else np.full(fr.natoms, r_case)
-        vol = 4 / 3 * np.pi * r ** 3
-        ins = (x >= xlo) & (x <= xhi) & (z >= zf)   # grains already outside are not in the silo
-        x, z, u, w, vol = x[ins], z[ins], u[ins], w[ins], vol[ins]
-        total_in_frames += vol.sum()
-        mask = zc < H[j] - deep_margin
-        deep.add(x, z, u, w, vol, mask)
+        try:
+            theirs = json.loads(cj.read_text())["params"]
+        except (ValueError, KeyError):
+            raise ValueError(f"{cj}: not a case.json written by dem_cases.render") from None
+        ours = case_info["params"]
+        diff = [f"{sec}.{k} = {theirs.get(sec, {}).get(k)!r} there, {v!r} here"
+                for sec, keys in ours.items() for k, v in keys.items()
+                if theirs.get(sec, {}).get(k) != v]
+        if diff:
+            raise ValueError(f"the dumps in {rd} belong to another case: " + "; ".join(diff[:6])
+                             + (f" (and {len(diff) - 6} more)" if len(diff) > 6 else ""))
+        checked.append(str(cj))
+    return "case.json beside the dumps matches" if checked else "no case.json beside the dumps (unchecked)"
+
+
+def check_steps(heads, derived) -> list[int]:
+    """Steps must increase and be spaced by multiples of the case's dump interval (in
+    steps); returns the steps of missing frames (reported, not fatal)."""
+    steps = heads[:, 0]
+    ds = np.diff(steps)
+    if (ds <= 0).any():
+        i = int(np.flatnonzero(ds <= 0)[0])
+        raise ValueError(f"dump steps do not increase: step {steps[i + 1]} follows {steps[i]}")
+    every = derived.get("dump_every")
+    if not every:
+        return []
+    if (ds % every).any():
+        bad = int(ds[np.flatnonzero(ds % every)[0]])
+        raise ValueError(f"dump steps {bad} apart, not a multiple of the case's dump interval of "
+                         f"{every} steps (numerics.dump_interval at dt = {derived['timestep']:.4g} s): "
+                         "the dumps were written with another time step or dump interval")
+    missing = []
+    for s0, gap in zip(steps[:-1], ds):
+        missing += [int(s0 + k * every) for k in range(1, int(gap // every))]
+    return missing
+
+
+class FrameBounds:
+    """Plausibility of every frame: grains inside the silo's box (with the margin the deck
+    gives past the orifice), speeds below ten times free fall from the top of the box, and
+    radii within the case's size classes."""
+
+    def __init__(self, p, d, xlo, xhi):
+        g, D = p["geometry"], p["grains"]["diameter"]
+        self.x = (xlo - 5 * D, xhi + 5 * D)
+        self.y = (-0.5 * D, g["gap"] + 0.5 * D)
+        self.z = (-g["orifice_height"] - 10 * D, g.get("height", 1e3) + 1e3 * D)
+        self.vmax = 10 * np.sqrt(2 * G * (g.get("height", 1.0) + g["orifice_height"] + 10 * D))
+        diam = [c["diameter"] for c in d.get("size_classes", [])] or [D]
+        self.r = (0.5 * min(diam) * 0.99, 0.5 * max(diam) * 1.01)
+
+    def check(self, fr):
+        def bad(name, v, lo, hi):
+            out = (v < lo) | (v > hi)
+            if out.any():
+                raise ValueError(f"{fr.source}: frame at step {fr.step}: {int(out.sum())} grains with "
+                                 f"{name} outside [{lo:.4g}, {hi:.4g}] (e.g. {v[out][0]:.4g}): a "
+                                 "corrupt dump or another case's")
+        bad("x", fr["x"], *self.x)
+        bad("z", fr["z"], *self.z)
         if fr.has("y"):
-            fm = fr["y"][ins] < D
-            front.add(x[fm], z[fm], u[fm], w[fm], vol[fm], mask)
-        wi = min(int(np.searchsorted(edges, t[j], side="right") - 1), n_windows - 1)
-        wins[wi].add(x, z - H[j], u, w, vol)
-        win_frames[wi].append(j)
-        k += 1
-        prog.update(k, f", t = {t[j]:.3f} s, H = {H[j] * 1e3:.1f} mm")
-    # deep fields
-    F = deep.fields(min_count=3)
-    Ff = front.fields(min_count=3)
-    X, Z = deep_grid.x, deep_grid.z
-    full = np.isfinite(F["W"]).all(axis=1) & (Z > 0.5 * g["orifice_opening"])
+            bad("y", fr["y"], *self.y)
+        if fr.has("radius"):
+            bad("radius", fr["radius"], *self.r)
+        speed = np.hypot(fr["vx"], fr["vz"])
+        if fr.has("vy"):
+            speed = np.hypot(speed, fr["vy"])
+        bad("speed", speed, 0.0, self.vmax)
+
+
+class SiloCoarseGraining:
+    """Coarse-graining of one run, one owner of the loop over frames (after MDAnalysis's
+    AnalysisBase): ``_prepare`` reads the headers, checks the dumps against the case and
+    fixes the steady window and the grids; ``_single_frame`` adds one frame; ``_conclude``
+    normalises once and derives the deep fields, the discharges and the descent windows.
+    ``run`` returns the result dictionary that ``write_h5`` stores."""
+
+    def __init__(self, case_info, dumps, kernel="gaussian", width=None, cell=None, n_windows=4,
+                 deep_margin=None, columns=None, allow_partial_last=False, quiet=False,
+                 outflow=None, run_info=None):
+        self.info, self.p, self.d = case_info, case_info["params"], case_info["derived"]
+        g = self.p["geometry"]
+        self.D = D = self.p["grains"]["diameter"]
+        self.L, self.B = g["width"], g["gap"]
+        self.side = g["orifice"] == "side"
+        self.zf = -g["orifice_height"]
+        self.xlo, self.xhi = (-self.L, 0.0) if self.side else (-self.L, self.L)
+        self.span = self.xhi - self.xlo
+        self.cell = cell or D
+        self.width = width if width is not None else 0.5 * D
+        if kernel not in ("bins", "gaussian"):
+            raise ValueError(f"kernel = {kernel!r}: allowed values are bins, gaussian")
+        if not (0.2 * D <= self.cell <= 0.25 * self.L):
+            raise ValueError(f"cell = {self.cell!r} m: allowed range is [0.2 D, L/4] = "
+                             f"[{0.2 * D:g}, {0.25 * self.L:g}] m")
+        if not (1 <= n_windows <= 50):
+            raise ValueError(f"n_windows = {n_windows!r}: allowed range is [1, 50]")
+        if outflow is not None and not Path(outflow).is_file():
+            raise ValueError(f"outflow = {str(outflow)!r}: file does not exist (omit --outflow "
+                             "to coarse-grain without the meter)")
+        self.kernel, self.n_windows, self.deep_margin = kernel, n_windows, deep_margin
+        self.columns = tuple(columns) if columns is not None else tuple(
+            self.d.get("dump_columns", dmp.HARNESS_COLUMNS))
+        self.dumps, self.allow_partial, self.quiet = dumps, allow_partial_last, quiet
+        self.outflow, self.run_info = outflow, run_info
+        self.notes = []   # what the output must say about itself (reported in the attributes)
+
+    # ------------------------------------------------------------------ steps
+    def _prepare(self):
+        p, D, L, B, zf = self.p, self.D, self.L, self.B, self.zf
+        self.files = dmp.expand(self.dumps)
+        self.provenance = check_provenance(self.info, self.files)
+        heads = dmp.frame_headers(self.files, self.columns, self.allow_partial)
+        if len(heads) < 3:
+            raise ValueError(f"dumps = {self.dumps!r}: {len(heads)} frames; at least 3 are needed")
+        self.missing = check_steps(heads, self.d)
+        if self.missing:
+            self.notes.append(f"{len(self.missing)} missing frames (steps {self.missing[:5]}...)")
+            if not self.quiet:
+                print(f"warning: {len(self.missing)} frames missing from the dumps, first at "
+                      f"step {self.missing[0]}", flush=True)
+        self.heads = heads
+        self.bounds = FrameBounds(p, self.d, self.xlo, self.xhi)
+        first = next(dmp.read_frames(self.files[:1], self.columns, False))
+        for name in dmp.REQUIRED:
+            first[name]  # raises DumpError naming the column
+        self.bounds.check(first)
+        rad = first["radius"] if first.has("radius") else np.full(first.natoms, 0.5 * D)
+        self.v_mean = float(np.mean(4 / 3 * np.pi * rad ** 3))
+        self.c0 = c0 = bulk_solid_fraction(first, rad, self.xlo, self.xhi, zf, B, D)
+        if not 0.3 < c0 < 0.75:
+            raise ValueError(f"bulk solid fraction of the first frame is {c0:.3f}: expected a settled "
+                             "bed (0.3-0.75); the first dump must be a packed silo")
+        self.t = heads[:, 0] * self.d["timestep"]
+        self.H = H = zf + heads[:, 1] * self.v_mean / (self.span * B * c0)
+        tw = p["drain"].get("transient_widths", 1.0)
+        steady = np.flatnonzero(steady_rows(p, H, H[0]))
+        if len(steady) < 3:
+            raise ValueError(f"the surface drew down only {(H[0] - H).max() * 1e3:.1f} mm, less than "
+                             f"drain.transient_widths x L = {tw * L * 1e3:.1f} mm plus 3 frames: "
+                             "no steady window; drain longer or lower drain.transient_widths")
+        self.i0, self.i1 = i0, i1 = steady[0], steady[-1]
+        self.hdot = float(np.polyfit(self.t[i0:i1 + 1], H[i0:i1 + 1], 1)[0])
+        if self.deep_margin is None:
+            self.deep_margin = 0.5 * L + 3 * D
+        top = float(H[i0]) - self.deep_margin
+        cell, kern, wid = self.cell, self.kernel, self.width
+        self.deep_grid = Grid.regular(self.xlo, self.xhi, 0.0, max(top, 2 * cell), cell, cell, B)
+        self.win_grid = Grid.regular(self.xlo, self.xhi, -0.6 * L, 0.4 * L, cell, cell, B)
+        self.deep = Accumulator(self.deep_grid, kern, wid)
+        self.front = Accumulator(self.deep_grid, kern, wid)
+        self.edges = np.linspace(self.t[i0], self.t[i1] + 1e-12, self.n_windows + 1)
+        self.wins = [Accumulator(self.win_grid, kern, wid) for _ in range(self.n_windows)]
+        self.win_frames = [[] for _ in range(self.n_windows)]
+        self.zc = np.repeat(self.deep_grid.z[:, None], self.deep_grid.shape[1], axis=1).ravel()
+        self.nsteady = 0
+        self._window_volume = 0.0
+
+    def _single_frame(self, j, fr):
+        self.bounds.check(fr)
+        x, z, u, w = fr["x"], fr["z"], fr["vx"], fr["vz"]
+        r = fr["radius"] if fr.has("radius") else np.full(fr.natoms, 0.5 * self.D)
+        vol = 4 / 3 * np.pi * r ** 3
+        ins = (x >= self.xlo) & (x <= self.xhi) & (z >= self.zf)  # grains already outside are not in the silo
+        x, z, u, w, vol = x[ins], z[ins], u[ins], w[ins], vol[ins]
+        mask = self.zc < self.H[j] - self.deep_margin
+        self.deep.add(x, z, u, w, vol, mask)
+        if fr.has("y"):
+            fm = fr["y"][ins] < self.D
+            self.front.add(x[fm], z[fm], u[fm], w[fm], vol[fm], mask)
+        wi = min(int(np.searchsorted(self.edges, self.t[j], side="right") - 1), self.n_windows - 1)
+        self.wins[wi].add(x, z - self.H[j], u, w, vol)
+        self.win_frames[wi].append(j)
+        zr = z - self.H[j]
+        self._window_volume += float(vol[(zr >= self.win_grid.z_edges[0]) & (zr < self.win_grid.z_edges[-1])].sum())
+        self.nsteady += 1
+
+    def run(self) -> dict:
+        self._prepare()
+        prog = Progress("coarse-grain", self.i1 + 1 - self.i0, self.quiet)
+        for j, fr in enumerate(dmp.read_frames(self.files, self.columns, self.allow_partial)):
+            if j > self.i1:
+                break
+            if j < self.i0:
+                self.bounds.check(fr)
+                continue
+            self._single_frame(j, fr)
+            prog.update(self.nsteady, f", t = {self.t[j]:.3f} s, H = {self.H[j] * 1e3:.1f} mm")
+        return self._conclude()
+
+    def _conclude(self) -> dict:
+        F = self.deep.fields(min_count=3)
+        Ff = self.front.fields(min_count=3)
+        deep = deep_fields(F, self.deep_grid, self.c0, self.side, self.p["geometry"]["orifice_opening"])
+        q_meter = self._metered_discharge()
+        surf = self._windows(F)
+        at = {"Q": deep["Q"], "Q_velocity": deep["Q_velocity"],
+              "Q_meter": q_meter if q_meter is not None else float("nan"),
+              "Q_ratio": deep["Q"] / q_meter if q_meter else float("nan"),
+              "Q_velocity_ratio": deep["Q_velocity"] / q_meter if q_meter else float("nan"),
+              "L": self.L, "B": self.B, "D": self.D, "c0": self.c0, "Hdot": self.hdot,
+              "t_steady": float(self.t[self.i0]), "t_end": float(self.t[self.i1]),
+              "H_steady": [float(self.H[self.i0]), float(self.H[self.i1])], "kernel": self.kernel,
+              "kernel_width": self.width if self.kernel == "gaussian" else 0.0,
+              "cell": self.cell, "deep_margin": self.deep_margin, "n_windows": self.n_windows,
+              "geometry": self.p["geometry"]["orifice"], "case": self.p["case"]["name"],
+              "case_toml": self.info.get("toml", ""), "params": json.dumps(self.p),
+              "harness_version": harness_version(),
+              "liggghts_version": (self.run_info or {}).get("liggghts_version", "unknown"),
+              "reader": "analysis.dumps (binary .bin)" if self.files[0].endswith(".bin") else "analysis.dumps (text)",
+              "frames": int(len(self.heads)), "frames_steady": int(self.nsteady),
+              "frames_missing": len(self.missing), "provenance": self.provenance,
+              "meter": "outflow.txt over the steady window" if q_meter is not None else "none given",
+              "mass_check": self._mass_check(),
+              "notes": "; ".join(self.notes) or "none"}
+        if q_meter:
+            deep["Q_row_over_meter"] = deep.pop("Q_row") / q_meter
+            deep["Q_row_velocity_over_meter"] = deep.pop("Q_row_velocity") / q_meter
+        front = {k_: Ff[k_] for k_ in ("phi", "U", "W", "count")}
+        return {"deep": {"X": self.deep_grid.x, "Z": self.deep_grid.z,
+                         **{k_: F[k_] for k_ in ("phi", "U", "W", "speed", "ke", "count", "frames")},
+                         **{k_: v for k_, v in deep.items() if k_ not in ("Q", "Q_velocity")},
+                         "front": front},
+                "timeseries": {"t": self.t, "H": self.H, "natoms": self.heads[:, 1].astype(float),
+                               "step": self.heads[:, 0]},
+                "surface": surf,
+                "surface_grid": {"X": self.win_grid.x, "Zrel": self.win_grid.z},
+                "attrs": at}
+
+    def _mass_check(self) -> float:
+        """Solid volume of the descent windows over the grains' volume in them: 1 for the
+        bins; the Gaussian loses only the part of grains near the windows' open ends."""
+        got = sum(acc.total_volume() for acc in self.wins)
+        return float(got / self._window_volume) if self._window_volume > 0 else float("nan")
+
+    def _metered_discharge(self):
+        if self.outflow is None:
+            self.notes.append("no meter: Q_meter and the per-row flux checks are NaN")
+            return None
+        # outflow.txt (dem_cases.run): simulation time, time since opening, metered mass, ...
+        o = np.loadtxt(self.outflow, ndmin=2)
+        sel = (o[:, 0] >= self.t[self.i0]) & (o[:, 0] <= self.t[self.i1])
+        if sel.sum() < 3:
+            raise ValueError(f"outflow = {str(self.outflow)!r}: fewer than 3 rows in the steady "
+                             f"window t = {self.t[self.i0]:.3f}-{self.t[self.i1]:.3f} s (another run's file?)")
+        mdot = np.polyfit(o[sel, 0], o[sel, 2], 1)[0]
+        q = float(mdot / (self.c0 * self.p["grains"]["density"] * self.B))
+        return 0.5 * q if not self.side else q
+
+    def _windows(self, F):
+        c0, L, D = self.c0, self.L, self.D
+        X, Z = self.deep_grid.x, self.deep_grid.z
+        surf = []
+        for wi, acc in enumerate(self.wins):
+            if not self.win_frames[wi]:
+                continue
+            Fw = acc.fields(min_count=3)
+            Hw = float(np.mean(self.H[self.win_frames[wi]]))
+            Zs = fl.free_surface(self.win_grid.z, Fw["phi"], 0.5 * c0)
+            alpha, _ = fl.surface_angle(self.win_grid.x, Zs, 2 * D)
+            # deep flow on the window grid: the silo-frame field at Z' + H; cells above the
+            # deep grid's top row or without data are filled and counted
+            zabs = self.win_grid.z + Hw
+            iz = np.clip(np.searchsorted(Z, zabs) - 1, 0, len(Z) - 1)
+            U0w, W0w = F["U"][iz], F["W"][iz]
+            filled = int((~np.isfinite(W0w)).sum())
+            U0w = np.where(np.isfinite(U0w), U0w, 0.0)
+            W0w = np.where(np.isfinite(W0w), W0w, self.hdot)
+            above = float(np.clip(zabs.max() - Z[-1], 0, None))
+            prof = None
+            if self.side and np.isfinite(alpha):
+                prof = fl.layer_profiles(self.win_grid.x, self.win_grid.z, Fw["phi"], Fw["U"], Fw["W"],
+                                         U0w, W0w, alpha, -L / 2, 0.0, c0, 0.5 * c0)
+            elif self.side:
+                self.notes.append(f"window {wi}: surface angle not measurable (too few surface "
+                                  "columns); no layer profiles")
+            surf.append({"window": wi, "t0": float(self.edges[wi]), "t1": float(self.edges[wi + 1]),
+                         "H": Hw, "alpha": alpha, "fields": Fw, "Zs": Zs,
+                         "dspeed": np.hypot(Fw["U"] - U0w, Fw["W"] - W0w), "prof": prof,
+                         "nframes": len(self.win_frames[wi]), "deep_cells_filled": filled,
+                         "deep_extrapolated_by": above})
+        return surf
+
+
+def bulk_solid_fraction(fr, rad, xlo, xhi, zf, B, D) -> float:
+    """Solid fraction of the interior of a settled bed: 3 D above the floor, 4 D below the
+    top of the bed (99.5th percentile of the grains' tops) and 1 D from the side walls."""
+    x0, z0 = fr["x"], fr["z"]
+    top = np.percentile(z0 + rad, 99.5)
+    inner = (z0 > zf + 3 * D) & (z0 < top - 4 * D) & (x0 > xlo + D) & (x0 < xhi - D)
+    return float(np.sum(4 / 3 * np.pi * rad[inner] ** 3) / ((top - 4 * D - zf - 3 * D) * (xhi - xlo - 2 * D) * B))
+
+
+def deep_fields(F, grid, c0, side, b) -> dict:
+    """Current, streamfunction and discharge of the steady deep flow. The primary ones
+    are built on the solid flux phi V / c0, which obeys continuity; the velocity-based
+    ones (suffix _velocity) are kept beside them. Per-row discharges Q_row (solid flux)
+    and Q_row_velocity over the complete rows above b/2 (NaN elsewhere); Q is their mean
+    over up to 12 rows spread over the height (half the outflow per gap for a bottom
+    orifice, (2.5))."""
+    X, Z = grid.x, grid.z
+    span = grid.x_edges[-1] - grid.x_edges[0]
+    half = 1.0 if side else 0.5
+    flux = {"U": F["phi"] * F["U"] / c0, "W": F["phi"] * F["W"] / c0}
+    full = np.isfinite(F["W"]).all(axis=1) & (Z > 0.5 * b)
     rows = np.flatnonzero(full)
     if len(rows) < 3:
         raise ValueError("fewer than 3 complete cross-sections of the deep flow: the silo is too "
                          "shallow for this deep_margin or cell size")
     pick = rows[np.linspace(0, len(rows) - 1, min(len(rows), 12)).astype(int)]
-    Qv = float(-span * np.mean([np.mean(F["W"][i]) for i in pick]))
-    # the grains' volume flux through the same rows, in units of the bulk packing c0:
-    # what the meter measures (Q_meter) if the flowing grains were at c0
-    Qf = float(-span * np.mean([np.mean(F["phi"][i] * F["W"][i]) for i in pick]) / c0)
-    if not side:
-        Qv *= 0.5   # Q is half the outflow per gap for the symmetric silo (2.5)
-        Qf *= 0.5
-    J = fl.horizontal_current(X if side else X[X <= 0], F["W"] if side else F["W"][:, X <= 0], 0.0)
     Xh = X if side else X[X <= 0]
-    jmax, xmax = fl.current_maximum(Xh, J)
-    psi, _, _ = fl.streamfunction(Xh, Z, F["U"][:, :len(Xh)], F["W"][:, :len(Xh)], Qv)
-    # metered discharge over the steady window
-    q_meter = None
-    if outflow is not None and Path(outflow).is_file():
-        # outflow.txt (dem_cases.run): simulation time, time since opening, metered mass, ...
-        o = np.loadtxt(outflow, ndmin=2)
-        sel = (o[:, 0] >= t[i0]) & (o[:, 0] <= t[i1])
-        if sel.sum() >= 3:
-            mdot = np.polyfit(o[sel, 0], o[sel, 2], 1)[0]
-            q_meter = float(mdot / (c0 * p["grains"]["density"] * B))
-            if not side:
-                q_meter *= 0.5
-    # descending windows
-    surf = []
-    for wi, acc in enumerate(wins):
-        if not win_frames[wi]:
-            continue
-        Fw = acc.fields(min_count=3)
-        Hw = float(np.mean(H[win_frames[wi]]))
-        Zs = fl.free_surface(win_grid.z, Fw["phi"], 0.5 * c0)
-        alpha, icpt = fl.surface_angle(win_grid.x, Zs, 2 * D)
-        # deep flow on the window grid: the silo-frame field at Z' + H, its top row above
-        zabs = win_grid.z + Hw
-        iz = np.clip(np.searchsorted(Z, zabs) - 1, 0, len(Z) - 1)
-        U0w, W0w = F["U"][iz], F["W"][iz]
-        U0w = np.where(np.isfinite(U0w), U0w, 0.0)
-        W0w = np.where(np.isfinite(W0w), W0w, hdot)
-        prof = fl.layer_profiles(win_grid.x, win_grid.z, Fw["phi"], Fw["U"], Fw["W"], U0w, W0w,
-                                 alpha if np.isfinite(alpha) else 0.0, -L / 2 if side else 0.0,
-                                 0.0, c0, 0.5 * c0) if side else None
-        dsp = np.hypot(Fw["U"] - U0w, Fw["W"] - W0w)
-        surf.append({"window": wi, "t0": float(edges[wi]), "t1": float(edges[wi + 1]), "H": Hw,
-                     "alpha": alpha, "fields": Fw, "Zs": Zs, "dspeed": dsp, "prof": prof,
-                     "nframes": len(win_frames[wi])})
-    result = {
-        "deep": {"X": X, "Z": Z, **{k_: F[k_] for k_ in ("phi", "U", "W", "speed", "ke", "count", "frames")},
-                 "J": J, "Jmax": jmax, "Xmax": xmax, "psi": psi, "Xhalf": Xh,
-                 "front": {k_: Ff[k_] for k_ in ("phi", "U", "W", "count")}},
-        "timeseries": {"t": t, "H": H, "natoms": heads[:, 1].astype(float), "step": heads[:, 0]},
-        "surface": surf,
-        "surface_grid": {"X": win_grid.x, "Zrel": win_grid.z},
-        "attrs": {"Q": Qv, "Q_flux": Qf, "Q_meter": q_meter if q_meter is not None else float("nan"),
-                  "Q_ratio": Qv / q_meter if q_meter else float("nan"),
-                  "L": L, "B": B, "D": D, "c0": c0, "Hdot": float(hdot), "t_steady": float(t[i0]),
-                  "t_end": float(t[i1]), "H_steady": [float(H[i0]), float(H[i1])], "kernel": kernel, "kernel_width": width if kernel == "gaussian" else 0.0,
-                  "cell": cell, "deep_margin": deep_margin, "n_windows": n_windows,
-                  "geometry": g["orifice"], "case": p["case"]["name"],
-                  "case_toml": case_info.get("toml", ""), "params": json.dumps(p),
-                  "harness_version": harness_version(),
-                  "liggghts_version": (run_info or {}).get("liggghts_version", "unknown"),
-                  "reader": "analysis.dumps (binary .bin)" if files[0].endswith(".bin") else "analysis.dumps (text)",
-                  "frames": int(len(heads)), "frames_steady": int(k),
-                  "volume_check": total_in_frames},
-    }
+    nh = len(Xh)
+    out = {"Xhalf": Xh}
+    for tag, V in (("", flux), ("_velocity", {"U": F["U"], "W": F["W"]})):
+        q_row = np.where(full, -half * span * np.nanmean(np.where(full[:, None], V["W"], 0.0), axis=1), np.nan)
+        Q = float(np.mean(q_row[pick]))
+        J = fl.horizontal_current(Xh, V["W"][:, :nh], 0.0)
+        jmax, xmax = fl.current_maximum(Xh, J)
+        psi, _, _ = fl.streamfunction(Xh, Z, V["U"][:, :nh], V["W"][:, :nh], Q)
+        out.update({f"J{tag}": J, f"Jmax{tag}": jmax, f"Xmax{tag}": xmax, f"psi{tag}": psi,
+                    f"Q_row{tag}": q_row, f"Q{tag}": Q})
+    return out
+
+
+def coarse_grain(case_info, dumps, out, kernel="gaussian", width=None, cell=None,
+                 n_windows=4, deep_margin=None, columns=None,
+                 allow_partial_last=False, quiet=False, outflow=None, run_info=None):
+    """Coarse-grain a run's dumps (SiloCoarseGraining) and write the fields to ``out``."""
+    result = SiloCoarseGraining(case_info, dumps, kernel, width, cell, n_windows, deep_margin,
+                                columns, allow_partial_last, quiet, outflow, run_info).run()
     write_h5(result, out)
     return result
 
@@ -262,7 +429,9 @@ def write_h5(res, out):
     import h5py
     out = Path(out)
     tmp = out.with_name(out.name + ".tmp")
-    units = {"X": "m", "Z": "m", "phi": "1", "U": "m/s", "W": "m/s", "speed": "m/s", "ke": "m^2/s^2",
+    units = {"Q_row_over_meter": "1", "Q_row_velocity_over_meter": "1", "Q_row": "m^2/s",
+             "Q_row_velocity": "m^2/s", "J_velocity": "m^2/s", "Jmax_velocity": "m^2/s",
+             "Xmax_velocity": "m", "psi_velocity": "m^2/s", "X": "m", "Z": "m", "phi": "1", "U": "m/s", "W": "m/s", "speed": "m/s", "ke": "m^2/s^2",
              "count": "grains (summed over frames)", "frames": "frames", "J": "m^2/s",
              "Jmax": "m^2/s", "Xmax": "m", "psi": "m^2/s", "Xhalf": "m", "t": "s", "H": "m",
              "natoms": "grains", "step": "steps", "x": "m", "h": "m", "q": "m^2/s", "k": "m^3/s^2",
@@ -291,7 +460,7 @@ def write_h5(res, out):
         gs = f.create_group("surface")
         for s in res["surface"]:
             gw = gs.create_group(f"window_{s['window']:02d}")
-            for a in ("t0", "t1", "H", "alpha", "nframes"):
+            for a in ("t0", "t1", "H", "alpha", "nframes", "deep_cells_filled", "deep_extrapolated_by"):
                 gw.attrs[a] = s[a]
             put(gw, "H", s["H"])
             for k2 in ("phi", "U", "W", "speed", "count"):

@@ -104,20 +104,29 @@ class RunLock:
     the lock's descriptor, so the lock is held while any process of the run lives, even
     one orphaned by a killed runner: a second runner in the same directory is refused."""
 
-    def __init__(self, run_dir: Path):
+    def __init__(self, run_dir: Path, grace: float = 15.0):
         self.path = run_dir / "run.lock"
         self.file = None
+        self.grace = grace
 
     def __enter__(self):
         self.file = open(self.path, "a+")
-        try:
-            fcntl.flock(self.file, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            self.file.seek(0)
-            who = self.file.read().strip() or "unknown pid"
-            self.file.close()
-            raise RunError(f"another run is live in {self.path.parent} ({who}); wait for it to "
-                           "end or stop it before starting this one") from None
+        deadline = time.time() + self.grace
+        while True:
+            try:
+                fcntl.flock(self.file, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                break
+            except BlockingIOError:
+                # the processes of a run that has just been killed (LIGGGHTS, Open MPI's
+                # orted) release the lock within a second or two
+                if time.time() < deadline:
+                    time.sleep(0.25)
+                    continue
+                self.file.seek(0)
+                who = self.file.read().strip() or "unknown pid"
+                self.file.close()
+                raise RunError(f"another run is live in {self.path.parent} ({who}); wait for it to "
+                               "end or stop it before starting this one") from None
         self.file.seek(0)
         self.file.truncate()
         self.file.write(f"runner pid {os.getpid()}\n")

@@ -92,8 +92,8 @@ def fit_run(run_dir) -> dict:
     J_model = flow.J(np.clip(XX, -L, 0.0), ZZ)
     out = {
         "case": p["case"]["name"], "geometry": g["orifice"], "L": L, "B": B, "D": D, "b": b,
-        "Q_velocities": Q, "Q_meter": float(at["Q_meter"]), "Q_ratio": float(at["Q_ratio"]),
-        "Q_flux": float(at.get("Q_flux", float("nan"))),
+        "Q": Q, "Q_flux": Q, "Q_velocities": float(at.get("Q_velocity", float("nan"))),
+        "Q_meter": float(at["Q_meter"]), "Q_ratio": float(at["Q_ratio"]),
         "H_steady": [float(v) for v in at.get("H_steady", [float("nan")] * 2)],
         "c0": c0, "Hdot": float(at["Hdot"]),
         "K": K, "K_stderr": K_se, "K_profiles": Kp, "K_profiles_stderr": Kp_se,

@@ -83,13 +83,13 @@ def fig_profiles(F, fit, L, K, Q, out_w, out_j):
 
 
 def _model(fit, av):
-    return avalanche.AvalancheModel(L=fit["L"], K=fit["K"], Q=fit["Q_velocities"], B=fit["B"],
+    return avalanche.AvalancheModel(L=fit["L"], K=fit["K"], Q=fit["Q"], B=fit["B"],
                                     D=fit["D"], mu_w=av["mu_w"], mu0=av["mu0"], chi=av["chi"])
 
 
 def fig_streamlines(F, fit, av, out):
     wins = [w for w in windows(F) if "k" in w]
-    L, Q = fit["L"], fit["Q_velocities"]
+    L, Q = fit["L"], fit["Q"]
     Xg, Zr = F["surface"]["X"], F["surface"]["Zrel"]
     n = len(wins)
     fig, axes = plt.subplots(2, n, figsize=(2.2 * n + 0.5, 6.0), squeeze=False)
@@ -230,10 +230,10 @@ CAPTIONS = {
 def write_index(out_dir, fit, figs):
     av = fit.get("avalanche", {})
     rows = [
-        ("Q from velocities (mm^2/s)", f"{fit['Q_velocities'] * 1e6:.1f}"),
+        ("Q from the solid flux phi W / c0, used by the fits (mm^2/s)", f"{fit['Q'] * 1e6:.1f}"),
         ("Q from the meter (mm^2/s)", f"{fit['Q_meter'] * 1e6:.1f}"),
-        ("ratio velocities / meter", f"{fit['Q_ratio']:.3f}"),
-        ("Q from the volume flux phi W / c0 (mm^2/s)", f"{fit['Q_flux'] * 1e6:.1f}"),
+        ("ratio solid flux / meter", f"{fit['Q_ratio']:.3f}"),
+        ("Q from the gap-averaged velocity alone (mm^2/s)", f"{fit['Q_velocities'] * 1e6:.1f}"),
         ("steady window, mean height H (mm)", f"{fit['H_steady'][0] * 1e3:.1f} to {fit['H_steady'][1] * 1e3:.1f}"),
         ("K from J_max(Z), (4.5) (mm)", f"{fit['K'] * 1e3:.3f} +- {fit['K_stderr'] * 1e3:.3f}"),
         ("K from W(X) profiles (mm)", f"{fit['K_profiles'] * 1e3:.3f} +- {fit['K_profiles_stderr'] * 1e3:.3f}"),
@@ -284,7 +284,7 @@ def report(run_dir):
     out = run_dir / "report.tmp"
     shutil.rmtree(out, ignore_errors=True)
     out.mkdir(parents=True)
-    L, K, Q = fit["L"], fit["K"], fit["Q_velocities"]
+    L, K, Q = fit["L"], fit["K"], fit["Q"]
     av = fit.get("avalanche", {})
     figs = ["jmax.png", "W_profiles.png", "J_profiles.png"]
     fig_jmax(fit, L, K, out / "jmax.png")

@@ -106,9 +106,9 @@ def test_bad_input(tmp_path, rng):
         cg.coarse_grain(case_info(), str(tmp_path / "nan.bin"), tmp_path / "o.h5", quiet=True)
     # grains outside the silo / a case that does not match the dumps
     write_binary(tmp_path / "ok.bin", frames)
-    with pytest.raises(ValueError, match="do not match case"):
+    with pytest.raises(ValueError, match=r"grains with y outside \[-0.0005, 0.0025\] .*a corrupt dump or another case's"):
         cg.coarse_grain(case_info(B=0.002), str(tmp_path / "ok.bin"), tmp_path / "o.h5", quiet=True)
-    with pytest.raises(ValueError, match="do not match case"):
+    with pytest.raises(ValueError, match=r"grains with x outside .*a corrupt dump or another case's"):
         cg.coarse_grain(case_info(L=0.01), str(tmp_path / "ok.bin"), tmp_path / "o.h5", quiet=True)
     with pytest.raises(ValueError, match="kernel = 'tophat'"):
         cg.coarse_grain(case_info(), str(tmp_path / "ok.bin"), tmp_path / "o.h5", kernel="tophat")
@@ -134,3 +134,90 @@ def test_missing_columns(tmp_path, rng):
     with pytest.raises(cg.dmp.DumpError, match="no column 'vz'"):
         cg.coarse_grain(case_info(), str(tmp_path / "novz.txt"), tmp_path / "b.h5", quiet=True)
     assert not (tmp_path / "b.h5").exists()
+
+
+def _run_dir(tmp_path, frames, params=None):
+    """A run directory as dem_cases.render/run leave it: case.json beside dumps/."""
+    import json
+    run = tmp_path / "run"
+    (run / "dumps").mkdir(parents=True)
+    for s, d in frames:
+        write_binary(run / "dumps" / f"dump.{s}.bin", [(s, d)])
+    if params is not None:
+        (run / "case.json").write_text(json.dumps({"params": params, "derived": {}}))
+    return run, str(run / "dumps" / "dump.*.bin")
+
+
+def test_dumps_of_another_case_are_refused(tmp_path, rng):
+    frames = make_frames(rng, n_frames=6)
+    info = case_info()
+    other = json_copy(info["params"])
+    other["geometry"]["gap"] = 0.004
+    other["grains"]["diameter"] = 0.0015
+    run, pattern = _run_dir(tmp_path, frames, other)
+    with pytest.raises(ValueError, match=r"belong to another case: geometry\.gap = 0\.004 there, 0\.005 here; "
+                                         r"grains\.diameter = 0\.0015 there, 0\.001 here"):
+        cg.coarse_grain(info, pattern, tmp_path / "o.h5", quiet=True)
+    assert not (tmp_path / "o.h5").exists()
+
+
+def json_copy(x):
+    import json
+    return json.loads(json.dumps(x))
+
+
+def test_step_spacing_and_missing_frames(tmp_path, rng):
+    frames = make_frames(rng, n_frames=12)
+    info = case_info()
+    info["derived"]["dump_every"] = 700          # the frames are 1000 steps apart
+    run, pattern = _run_dir(tmp_path, frames, info["params"])
+    with pytest.raises(ValueError, match=r"dump steps 1000 apart, not a multiple of the case's dump interval of 700 steps"):
+        cg.coarse_grain(info, pattern, tmp_path / "o.h5", quiet=True)
+    info["derived"]["dump_every"] = 1000
+    (run / "dumps" / "dump.5000.bin").unlink()   # a frame lost
+    res = cg.coarse_grain(info, pattern, tmp_path / "o.h5", quiet=True, deep_margin=0.01)
+    assert res["attrs"]["frames_missing"] == 1
+    assert "1 missing frames (steps [5000]" in res["attrs"]["notes"]
+    assert res["attrs"]["provenance"] == "case.json beside the dumps matches"
+
+
+def test_missing_outflow_file_is_an_error(tmp_path, rng):
+    frames = make_frames(rng, n_frames=5)
+    run, pattern = _run_dir(tmp_path, frames)
+    with pytest.raises(ValueError, match=r"outflow = '.*nowhere\.txt': file does not exist"):
+        cg.coarse_grain(case_info(), pattern, tmp_path / "o.h5", quiet=True, outflow=tmp_path / "nowhere.txt")
+
+
+@pytest.mark.parametrize("col,value,what", [(7, 3e5, "speed"), (8, 0.0031, "radius"), (4, -0.5, "z")])
+def test_implausible_values_are_refused(tmp_path, rng, col, value, what):
+    """Flipped payload bytes give finite but absurd numbers (|v| of 1e5 m/s, a radius of
+    3 D): every frame is bounded by the case (box, ten times free-fall speed, size classes)."""
+    frames = make_frames(rng, n_frames=6)
+    bad = [(s, d.copy()) for s, d in frames]
+    bad[4][1][17, col] = value
+    run, pattern = _run_dir(tmp_path, bad)
+    with pytest.raises(ValueError, match=rf"frame at step 4000: 1 grains with {what} outside"):
+        cg.coarse_grain(case_info(), pattern, tmp_path / "o.h5", quiet=True, deep_margin=0.01)
+
+
+def test_solid_flux_discharge_obeys_continuity(tmp_path, rng):
+    """A dilated, fast column (phi halved, W doubled: the same solid flux) beside the orifice
+    wall: the solid-flux Q is unchanged, the velocity-based Q is biased high. Built by
+    thinning the grains of the column and doubling their velocity."""
+    L, B, K, Q = 0.03, 0.005, 1.5e-3, 5e-4
+    frames = make_frames(rng, L=L, B=B, K=K, Q=Q, n_frames=30)
+    thin = frames[:1]          # the first frame is the settled bed that fixes c0
+    for s, d in frames[1:]:
+        col = d[:, 2] > -0.006
+        drop = col & (rng.random(len(d)) < 0.5)
+        e = d[~drop].copy()
+        e[e[:, 2] > -0.006, 5:8] *= 2.0
+        thin.append((s, e))
+    run, pattern = _run_dir(tmp_path, thin)
+    res = cg.coarse_grain(case_info(L, B), pattern, tmp_path / "o.h5", quiet=True, deep_margin=0.01)
+    at = res["attrs"]
+    # the solid flux through every row is Q to the counting noise of the thinned column
+    # and the kernel's smoothing (2 %); the velocity-based one counts the column's doubled
+    # W at full weight: it is high by about the column's share of the flux (~20 % here)
+    assert at["Q"] == pytest.approx(Q, rel=0.02)
+    assert at["Q_velocity"] > 1.1 * Q

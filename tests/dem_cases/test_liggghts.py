@@ -81,7 +81,7 @@ def test_grains_leave_only_through_orifice(tiny_run):
 
 
 def live_liggghts_in(d: Path) -> list[int]:
-    """Pids of LIGGGHTS or mpirun processes (not zombies) working in directory d."""
+    """Pids of LIGGGHTS, mpirun or orted processes (not zombies) working in directory d."""
     pids = []
     for proc in Path("/proc").iterdir():
         if not proc.name.isdigit():
@@ -92,7 +92,7 @@ def live_liggghts_in(d: Path) -> list[int]:
             cwd = os.readlink(proc / "cwd")
         except OSError:
             continue
-        if state != "Z" and ("liggghts" in cmd or "mpirun" in cmd) and cwd == str(d):
+        if state != "Z" and any(k in cmd for k in ("liggghts", "mpirun", "orted")) and cwd == str(d):
             pids.append(int(proc.name))
     return pids
 

@@ -123,7 +123,8 @@ def test_a_second_run_in_the_same_directory_is_refused(tmp_path):
     render(load_case(CASE), tmp_path)
     with RunLock(tmp_path):
         with pytest.raises(RunError, match="another run is live in .*runner pid"):
-            Runner(tmp_path, np_=1, quiet=True).run()
+            with RunLock(tmp_path, grace=0.5):
+                pass
 
 
 def test_read_only_run_directory_gives_a_message(tmp_path, monkeypatch):
