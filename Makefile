@@ -34,10 +34,14 @@ help:  ## list the targets
 	@echo "campaign: $(CAMPAIGN)"
 
 # ---------------------------------------------------------------- installation
-$(VENV)/.installed: requirements.txt analysis/_fastparse.c
-	$(PYTHON) -m venv $(VENV)
+# the venv is created once and updated in place when requirements.txt or pyproject.toml
+# change (pip install is idempotent); stages depend on it order-only, so an update reruns
+# no stage
+$(VENV)/.installed: requirements.txt pyproject.toml analysis/_fastparse.c
+	test -x $(VENV)/bin/python || $(PYTHON) -m venv $(VENV)
 	$(VENV)/bin/pip install --quiet --upgrade pip
 	$(VENV)/bin/pip install --quiet -r requirements.txt
+	$(VENV)/bin/pip install --quiet --no-deps -e .
 	$(VENV)/bin/python -c "from analysis import fastparse; fastparse.build() or print('note: no C compiler; text dumps use numpy.loadtxt')"
 	touch $@
 
@@ -56,23 +60,23 @@ deps: venv liggghts
 
 # ---------------------------------------------------------------------- stages
 runs/%/in.silo: dem_cases/cases/%.toml $(RENDER_SRC) | $(VENV)/.installed
-	$(PY) -m dem_cases.render $< runs/$*
+	$(VENV)/bin/silo-render $< runs/$*
 
 runs/%/dumps.done: runs/%/in.silo dem_cases/run.py | liggghts
-	$(PY) -m dem_cases.run runs/$* --np $(NP)
+	$(VENV)/bin/silo-run runs/$* --np $(NP)
 
 runs/%/fields.h5: runs/%/dumps.done $(ANALYSIS_SRC)
-	$(PY) -m analysis.coarse_grain --case runs/$*/case.json --dumps 'runs/$*/dumps/dump.*.bin' \
+	$(VENV)/bin/silo-coarse-grain --case runs/$*/case.json --dumps 'runs/$*/dumps/dump.*.bin' \
 	    --outflow runs/$*/outflow.txt -o $@
 
 runs/%/fit.json: runs/%/fields.h5 scripts/fit.py $(MODEL_SRC) $(CALIBRATIONS)
-	$(PY) scripts/fit.py runs/$*
+	$(VENV)/bin/silo-fit runs/$*
 
 runs/%/report/index.html: runs/%/fit.json scripts/report.py
-	$(PY) scripts/report.py runs/$*
+	$(VENV)/bin/silo-report runs/$*
 
 estimate: | $(VENV)/.installed
-	@$(PY) -m dem_cases.case dem_cases/cases/$(CASE).toml --np $(NP)
+	@$(VENV)/bin/silo-estimate dem_cases/cases/$(CASE).toml --np $(NP)
 
 render:       runs/$(CASE)/in.silo
 run:          runs/$(CASE)/dumps.done
@@ -100,7 +104,7 @@ calibrate: deps
 
 # ------------------------------------------------------------------ checks
 test: deps
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -rs
 
 bench: deps
 	$(PY) scripts/bench.py

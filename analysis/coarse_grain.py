@@ -26,13 +26,13 @@ from pathlib import Path
 
 import numpy as np
 
-from dem_cases.case import steady_rows
+from dem_cases.case import bulk_solid_fraction, steady_rows, surface_height
 
 from . import dumps as dmp
 from . import fields as fl
 from .grid import Accumulator, Grid
-
-G = 9.81
+from dem_cases.atomic import atomic_path
+from model.scales import G
 
 VERSION_FALLBACK = "unknown"
 
@@ -220,7 +220,9 @@ class SiloCoarseGraining:
         self.bounds.check(first)
         rad = first["radius"] if first.has("radius") else np.full(first.natoms, 0.5 * D)
         self.v_mean = float(np.mean(4 / 3 * np.pi * rad ** 3))
-        self.c0 = c0 = bulk_solid_fraction(first, rad, self.xlo, self.xhi, zf, B, D)
+        x0, z0 = first["x"], first["z"]
+        top = surface_height(x0, z0, rad, self.xlo, self.xhi, D)
+        self.c0 = c0 = bulk_solid_fraction(x0, z0, rad, self.xlo, self.xhi, zf, top, B, D)
         if not 0.3 < c0 < 0.75:
             raise ValueError(f"bulk solid fraction of the first frame is {c0:.3f}: expected a settled "
                              "bed (0.3-0.75); the first dump must be a packed silo")
@@ -375,15 +377,6 @@ class SiloCoarseGraining:
         return surf
 
 
-def bulk_solid_fraction(fr, rad, xlo, xhi, zf, B, D) -> float:
-    """Solid fraction of the interior of a settled bed: 3 D above the floor, 4 D below the
-    top of the bed (99.5th percentile of the grains' tops) and 1 D from the side walls."""
-    x0, z0 = fr["x"], fr["z"]
-    top = np.percentile(z0 + rad, 99.5)
-    inner = (z0 > zf + 3 * D) & (z0 < top - 4 * D) & (x0 > xlo + D) & (x0 < xhi - D)
-    return float(np.sum(4 / 3 * np.pi * rad[inner] ** 3) / ((top - 4 * D - zf - 3 * D) * (xhi - xlo - 2 * D) * B))
-
-
 def deep_fields(F, grid, c0, side, b) -> dict:
     """Current, streamfunction and discharge of the steady deep flow. The primary ones
     are built on the solid flux phi V / c0, which obeys continuity; the velocity-based
@@ -428,7 +421,6 @@ def coarse_grain(case_info, dumps, out, kernel="gaussian", width=None, cell=None
 def write_h5(res, out):
     import h5py
     out = Path(out)
-    tmp = out.with_name(out.name + ".tmp")
     units = {"Q_row_over_meter": "1", "Q_row_velocity_over_meter": "1", "Q_row": "m^2/s",
              "Q_row_velocity": "m^2/s", "J_velocity": "m^2/s", "Jmax_velocity": "m^2/s",
              "Xmax_velocity": "m", "psi_velocity": "m^2/s", "X": "m", "Z": "m", "phi": "1", "U": "m/s", "W": "m/s", "speed": "m/s", "ke": "m^2/s^2",
@@ -441,7 +433,7 @@ def write_h5(res, out):
         ds = grp.create_dataset(name, data=np.asarray(val))
         if name in units:
             ds.attrs["units"] = units[name]
-    with h5py.File(tmp, "w") as f:
+    with atomic_path(out) as tmp, h5py.File(tmp, "w") as f:
         for k, v in res["attrs"].items():
             f.attrs[k] = v if v is not None else float("nan")
         f.attrs["layout"] = "narrow-silo harness fields v1 (see README)"
@@ -474,7 +466,6 @@ def write_h5(res, out):
         put(gs, "X", res["surface_grid"]["X"])
         put(gs, "Zrel", res["surface_grid"]["Zrel"])
         gs.attrs["frame"] = "descending with the mean surface: Zrel = Z - H(t)"
-    os.replace(tmp, out)
 
 
 def main(argv=None):

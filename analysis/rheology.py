@@ -21,9 +21,10 @@ from pathlib import Path
 import numpy as np
 from scipy.optimize import curve_fit
 
+from model.scales import G, mu_of_inertia
+
 from . import dumps
 
-G = 9.81
 
 
 def chute_profiles(run_dir, dz=None) -> dict:
@@ -105,8 +106,8 @@ def bulk(profile) -> dict:
             "flowing": bool(I > 1e-4)}
 
 
-def mu_i(I, mu_s, mu_2, I0):
-    return mu_s + (mu_2 - mu_s) / (I0 / np.maximum(I, 1e-12) + 1.0)
+# the law (3.1) itself lives with the model
+mu_i = mu_of_inertia
 
 
 def fit_mu_i(points) -> dict:

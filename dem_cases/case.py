@@ -20,7 +20,7 @@ import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
-G = 9.81
+from model.scales import G
 # Settled solid fraction used only to *estimate* grain counts before a run; the run
 # measures the real one.
 C_ESTIMATE = 0.56
@@ -266,6 +266,27 @@ def steady_rows(params, H, H0):
     clear = H >= g["orifice_opening"] + 0.25 * g["width"]
     drawn = H0 - H >= params["drain"].get("transient_widths", 1.0) * g["width"]
     return clear & drawn
+
+
+def surface_height(x, z, r, xmin, xmax, D):
+    """Mean free-surface height of a bed: the top of the highest grain in each column of
+    width 2 D, averaged over the columns."""
+    import numpy as np
+    edges = np.arange(xmin, xmax + 1e-12, 2 * D)
+    idx = np.clip(np.digitize(x, edges) - 1, 0, len(edges) - 2)
+    top = np.full(len(edges) - 1, -np.inf)
+    np.maximum.at(top, idx, z + r)
+    return float(np.mean(top[np.isfinite(top)]))
+
+
+def bulk_solid_fraction(x, z, r, xmin, xmax, zfloor, H, B, D):
+    """Solid fraction of the interior of a settled bed of surface height H: 3 D above the
+    floor, 3 D below the surface and 1 D from the side walls (the walls' layering
+    excluded). One definition for the runner's fill.json and the coarse-graining's c0."""
+    import numpy as np
+    lo, hi = zfloor + 3 * D, H - 3 * D
+    inside = (z > lo) & (z < hi) & (x > xmin + D) & (x < xmax - D)
+    return float(np.sum(4 / 3 * np.pi * r[inside] ** 3) / ((hi - lo) * (xmax - xmin - 2 * D) * B))
 
 
 def surface_height_from_count(params, fill, atoms):

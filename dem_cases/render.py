@@ -20,6 +20,7 @@ import string
 import sys
 from pathlib import Path
 
+from .atomic import atomic_write
 from .case import Case, load_case
 
 TEMPLATE = Path(__file__).with_name("template") / "in.silo.tmpl"
@@ -220,12 +221,6 @@ def deck_text(case: Case) -> str:
     )
     values = {k: (f"{v:.8g}" if isinstance(v, float) else v) for k, v in values.items()}
     return render_template(TEMPLATE.read_text(), values)
-
-
-def atomic_write(path: Path, text: str):
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
 
 
 def render(case: Case, run_dir) -> Path:

@@ -32,8 +32,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .case import steady_rows, surface_height_from_count
-from .render import atomic_write
+from .case import bulk_solid_fraction, steady_rows, surface_height, surface_height_from_count
+from .atomic import atomic_path, atomic_write
 
 THERMO_COLS = ["step", "time", "atoms", "ke", "rke", "meter_mass", "meter_count",
                "catch_mass", "catch_count", "zmax", "cpu"]
@@ -159,16 +159,6 @@ def resume_point(restarts, recorded_steps):
     return usable[-1], sum(step_of(r) > step_of(usable[-1]) for r in restarts)
 
 
-def surface_height(x, z, r, xmin, xmax, D):
-    """Mean free-surface height of a settled bed: the top of the highest grain in each
-    column of width 2 D, averaged over the columns."""
-    edges = np.arange(xmin, xmax + 1e-12, 2 * D)
-    idx = np.clip(np.digitize(x, edges) - 1, 0, len(edges) - 2)
-    top = np.full(len(edges) - 1, -np.inf)
-    np.maximum.at(top, idx, z + r)
-    return float(np.mean(top[np.isfinite(top)]))
-
-
 def max_overlap(pos, r):
     """Largest grain-grain overlap (m), by a k-d tree over all pairs closer than 2 r_max."""
     from scipy.spatial import cKDTree
@@ -230,22 +220,18 @@ class Runner:
         if atoms < 0.95 * self.derived["grain_count_estimate"]:
             raise RunError(f"fill inserted only {atoms} of {self.derived['grain_count_estimate']} "
                            "grains: the insertion region is too small for this case")
-        a = np.loadtxt(self.dir / "dumps/filled.txt", skiprows=9)
-        a = a[np.argsort(a[:, 0])]
+        from analysis.dumps import read_frames
+        fr = next(read_frames(self.dir / "dumps/filled.txt"))
         g = self.params["geometry"]
         D = self.params["grains"]["diameter"]
-        x, z, r = a[:, 2], a[:, 4], a[:, 8]
+        x, z, r = fr["x"], fr["z"], fr["radius"]
         xmin = -g["width"]
         xmax = 0.0 if g["orifice"] == "side" else g["width"]
         H = surface_height(x, z, r, xmin, xmax, D)
-        zf = -g["orifice_height"]
-        # bulk solid fraction: 3 D away from floor and surface, 1 D from the side walls
-        lo, hi = zf + 3 * D, H - 3 * D
-        inside = (z > lo) & (z < hi) & (x > xmin + D) & (x < xmax - D)
-        vol = (hi - lo) * (xmax - xmin - 2 * D) * g["gap"]
-        phi = float(np.sum(4 / 3 * np.pi * r[inside] ** 3) / vol)
+        phi = bulk_solid_fraction(x, z, r, xmin, xmax, -g["orifice_height"], H, g["gap"], D)
+        pos = np.column_stack([x, fr["y"], z])
         info = {"step": step, "time": t, "atoms": atoms, "fill_height": H, "solid_fraction": phi,
-                "max_overlap_over_D": max_overlap(a[:, 2:5], r) / D, "wall_time": time.time() - t0}
+                "max_overlap_over_D": max_overlap(pos, r) / D, "wall_time": time.time() - t0}
         atomic_write(self.dir / "fill.json", json.dumps(info, indent=2))
         self.say(f"[fill] done: {atoms} grains, H = {H * 1e3:.1f} mm, solid fraction {phi:.3f}, "
                  f"largest overlap {info['max_overlap_over_D'] * 100:.2f} % of D, "
@@ -306,14 +292,14 @@ class Runner:
         wall = time.time() - t0
         rows = np.array(self._rows)
         header = " ".join(THERMO_COLS)
-        np.savetxt(thermo_path.with_suffix(".tmp"), rows, header=header, fmt="%.10g")
-        os.replace(thermo_path.with_suffix(".tmp"), thermo_path)
+        with atomic_path(thermo_path) as tmp:
+            np.savetxt(tmp, rows, header=header, fmt="%.10g")
         rho = self.params["grains"]["density"]
         outflow = np.column_stack([rows[:, 1], rows[:, 1] - fill["time"], rows[:, 5] + rows[:, 7],
                                    rows[:, 6] + rows[:, 8], rows[:, 2]])
-        np.savetxt(self.dir / "outflow.tmp", outflow, fmt="%.10g",
-                   header="time_s time_since_open_s metered_mass_kg metered_count atoms")
-        os.replace(self.dir / "outflow.tmp", self.dir / "outflow.txt")
+        with atomic_path(self.dir / "outflow.txt") as tmp:
+            np.savetxt(tmp, outflow, fmt="%.10g",
+                       header="time_s time_since_open_s metered_mass_kg metered_count atoms")
         mdot, r2, win = outflow_checks(self.params, fill, outflow)
         version = re.search(r"LIGGGHTS \(Version ([^,]+)", out)
         steps_run = int(rows[-1, 0]) - s0

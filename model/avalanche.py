@@ -15,6 +15,7 @@ from scipy.integrate import cumulative_trapezoid, trapezoid
 from scipy.interpolate import CubicHermiteSpline, CubicSpline
 
 from . import kinematic
+from .scales import G
 
 KAPPA = 342853.0 / 233376.0   # half the integral of f^3 over the depth, below (2.29)
 F2 = 77.0 / 48.0              # integral of f^2 over the depth, (2.28)
@@ -225,7 +226,7 @@ class AvalancheModel:
     mu_w: float
     mu0: float
     chi: float
-    g: float = 9.81
+    g: float = G
 
     def __post_init__(self):
         from . import scales

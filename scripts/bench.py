@@ -25,7 +25,7 @@ import time
 
 import numpy as np
 
-from silo_io import ROOT, atomic_json
+from scripts.silo_io import ROOT, atomic_json
 
 
 OUT = ROOT / "bench" / "out"

@@ -25,7 +25,7 @@ matplotlib.use("agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from silo_io import ROOT, atomic_json, save_figure  # noqa: E402
+from scripts.silo_io import ROOT, atomic_json, save_figure  # noqa: E402
 
 from analysis import rheology  # noqa: E402
 from dem_cases import chute  # noqa: E402

@@ -24,9 +24,10 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from scipy.optimize import curve_fit  # noqa: E402
 
-from silo_io import atomic_json, replace_dir, save_figure  # noqa: E402
+from scripts.silo_io import atomic_json, replace_dir, save_figure  # noqa: E402
 
 from model import kinematic  # noqa: E402
+from model.scales import G  # noqa: E402
 
 PAPER_LAMBDA = 0.26   # section 4.1, figure 9
 # Table 1 of the reference paper: run, B (mm), D (mm), b (mm), mdot (g/s), Q (mm^2/s), Q^, I_max
@@ -43,7 +44,7 @@ PAPER_TABLE1 = [
 
 
 def beverloo(b_minus, C, k, D):
-    return C * np.sqrt(9.81) * np.clip(b_minus - k * D, 0, None) ** 1.5
+    return C * np.sqrt(G) * np.clip(b_minus - k * D, 0, None) ** 1.5
 
 
 def main(argv=None):
@@ -136,7 +137,7 @@ def main(argv=None):
             ax.plot(xx[sel] * 1e3 ** 1.5, Qm[sel] * 1e6, "o", label=f"DEM, B = {Bv * 1e3:.0f} mm")
         if np.isfinite(k):
             s = np.linspace(0, xx.max() * 1.1, 10)
-            ax.plot(s * 1e3 ** 1.5, C * np.sqrt(9.81) * s * 1e6, "k-",
+            ax.plot(s * 1e3 ** 1.5, C * np.sqrt(G) * s * 1e6, "k-",
                     label=f"C g^1/2 (b - kD)^3/2: C = {C:.3f}, k = {k:.2f}")
         ax.set_xlabel(r"$(b - kD)^{3/2}$ (mm$^{3/2}$)")
         ax.set_ylabel(r"$Q$ (mm$^2$/s)")

@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 from scipy.optimize import minimize_scalar
 
-from silo_io import ROOT, atomic_json, load_run, nrms, windows
+from scripts.silo_io import ROOT, atomic_json, load_run, nrms, windows
 
 from model import avalanche, calibrate, kinematic, scales  # noqa: E402
 

@@ -20,7 +20,7 @@ matplotlib.use("agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from silo_io import save_figure  # noqa: E402  (importing silo_io puts the project root on sys.path)
+from scripts.silo_io import save_figure
 
 from model import avalanche, kinematic  # noqa: E402
 

@@ -23,7 +23,8 @@ matplotlib.use("agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from silo_io import atomic_json, load_run, replace_dir, save_figure, windows  # noqa: E402
+from dem_cases.atomic import atomic_write
+from scripts.silo_io import atomic_json, load_run, replace_dir, save_figure, windows  # noqa: E402
 
 from model import avalanche, kinematic  # noqa: E402
 from analysis import fields as afields  # noqa: E402
@@ -272,9 +273,7 @@ orifice b = {fit['b'] * 1e3:.1f} mm ({fit['geometry']}). Numbers also in <a href
 {body}
 </body></html>
 """
-    tmp = out_dir / "index.html.tmp"
-    tmp.write_text(page)
-    os.replace(tmp, out_dir / "index.html")
+    atomic_write(out_dir / "index.html", page)
 
 
 def report(run_dir):
@@ -303,7 +302,12 @@ def report(run_dir):
     print(f"report: {final / 'index.html'}")
 
 
+def main(argv=None):
+    argv = sys.argv[1:] if argv is None else argv
+    if len(argv) != 1:
+        raise SystemExit("usage: silo-report runs/<case>   (or python scripts/report.py runs/<case>)")
+    report(argv[0])
+
+
 if __name__ == "__main__":
-    if len(sys.argv) != 2:
-        raise SystemExit("usage: python scripts/report.py runs/<case>")
-    report(sys.argv[1])
+    main()

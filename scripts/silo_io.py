@@ -1,18 +1,18 @@
 """Shared loading of a run directory's fields.h5 and case.json for the fit and report
-scripts (thin layer; no physics)."""
+scripts (thin layer; no physics). The project is installed into its virtual environment
+(`pip install -e .`, done by make), so the scripts import model, analysis and dem_cases
+as packages."""
 from __future__ import annotations
 
 import json
-import os
-import sys
 from pathlib import Path
 
 import h5py
 import numpy as np
 
+from dem_cases.atomic import atomic_path, atomic_write
+
 ROOT = Path(__file__).resolve().parent.parent
-if str(ROOT) not in sys.path:
-    sys.path.insert(0, str(ROOT))
 
 
 def load_fields(path) -> dict:
@@ -32,10 +32,7 @@ def load_run(run_dir) -> tuple[dict, dict]:
 
 
 def atomic_json(path, obj):
-    path = Path(path)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(obj, indent=2, sort_keys=True, default=_jsonable))
-    os.replace(tmp, path)
+    atomic_write(path, json.dumps(obj, indent=2, sort_keys=True, default=_jsonable))
 
 
 def _jsonable(o):
@@ -49,11 +46,9 @@ def _jsonable(o):
 def save_figure(fig, path):
     """Write a matplotlib figure atomically (temporary name, then rename) and close it."""
     import matplotlib.pyplot as plt
-    path = Path(path)
-    tmp = path.with_name(path.stem + ".tmp.png")
-    fig.savefig(tmp, bbox_inches="tight", dpi=110)
+    with atomic_path(path, suffix=Path(path).suffix) as tmp:
+        fig.savefig(tmp, bbox_inches="tight", dpi=110)
     plt.close(fig)
-    os.replace(tmp, path)
 
 
 def replace_dir(tmp, final):

@@ -1,0 +1,36 @@
+"""Atomic outputs: a file appears under its final name only once it is complete.
+
+Every output of the harness (decks, case.json, thermo and outflow tables, fields.h5,
+fit.json, figures, reports) is written to a temporary name beside its final one and
+renamed (``os.replace`` is atomic within a file system), so a crash or an interrupt never
+leaves a file that looks complete.
+"""
+from __future__ import annotations
+
+import contextlib
+import os
+from pathlib import Path
+
+
+@contextlib.contextmanager
+def atomic_path(path, suffix: str = ""):
+    """Yield a temporary path beside ``path``; rename it to ``path`` if the block ends
+    normally, delete it otherwise. ``suffix`` keeps an extension that a writer needs
+    (matplotlib picks the format from it)."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}{suffix}")
+    try:
+        yield tmp
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+
+
+def atomic_write(path, data):
+    """Write text or bytes to ``path`` atomically."""
+    with atomic_path(path) as tmp:
+        if isinstance(data, bytes):
+            tmp.write_bytes(data)
+        else:
+            tmp.write_text(data)
