@@ -59,9 +59,25 @@ def load_case_info(path) -> dict:
         from dem_cases.case import load_case
         c = load_case(path)
         return {"params": c.params, "derived": c.derived, "toml": c.source}
-    info = json.loads(path.read_text())
-    if "params" not in info or "derived" not in info:
-        raise ValueError(f"case = {str(path)!r}: not a case.json written by dem_cases.render")
+    try:
+        info = json.loads(path.read_text())
+    except ValueError as exc:
+        raise ValueError(f"case = {str(path)!r}: not valid JSON ({exc})") from None
+    missing = [k for k in ("params", "derived", "toml") if not isinstance(info, dict) or k not in info]
+    if missing:
+        raise ValueError(f"case = {str(path)!r}: not a case.json written by dem_cases.render "
+                         f"(missing {', '.join(missing)})")
+    from dem_cases.case import CaseError, parse_case
+    try:
+        case = parse_case(info["toml"])
+    except CaseError as exc:
+        raise ValueError(f"case = {str(path)!r}: its case TOML is not valid: {exc}") from None
+    if json.loads(json.dumps(case.params)) != info["params"]:
+        raise ValueError(f"case = {str(path)!r}: its params do not match its own case TOML "
+                         "(edited by hand?); render the case again")
+    for k in ("timestep", "dump_every"):
+        if k not in info["derived"]:
+            raise ValueError(f"case = {str(path)!r}: derived.{k} missing; render the case again")
     return info
 
 
@@ -466,6 +482,62 @@ def write_h5(res, out):
         put(gs, "X", res["surface_grid"]["X"])
         put(gs, "Zrel", res["surface_grid"]["Zrel"])
         gs.attrs["frame"] = "descending with the mean surface: Zrel = Z - H(t)"
+        attach_dimension_scales(f)
+
+
+LONG_NAMES = {"X": "horizontal position, silo frame (orifice wall at 0)",
+              "Z": "height above the orifice's lower edge",
+              "Xhalf": "horizontal position on the half silo", "t": "simulated time",
+              "Zrel": "height relative to the mean surface, Z - H(t)",
+              "x": "downslope position along the tilted line"}
+HALF_WIDTH = ("J", "psi", "J_velocity", "psi_velocity")
+
+
+def attach_dimension_scales(f):
+    """Mark the coordinates as HDF5 dimension scales and attach them to every field, the
+    netCDF-4 convention, so that xarray (engine h5netcdf) opens each group with its
+    coordinates: deep (Z, X; J and psi on Z, Xhalf), timeseries (t), surface (Zrel, X),
+    each window's profiles (x)."""
+    def scale(grp, name):
+        ds = grp[name]
+        ds.make_scale(name)
+        ds.attrs["long_name"] = LONG_NAMES.get(name, name)
+        return ds
+
+    def attach(ds, *dims):
+        for i, d in enumerate(dims):
+            ds.dims[i].attach_scale(d)
+
+    gd = f["deep"]
+    X, Z, Xh = scale(gd, "X"), scale(gd, "Z"), scale(gd, "Xhalf")
+    for grp in (gd, gd["front"]):
+        for name, ds in grp.items():
+            if not hasattr(ds, "shape") or name in ("X", "Z", "Xhalf"):
+                continue
+            if ds.ndim == 2:
+                attach(ds, Z, Xh if name in HALF_WIDTH else X)
+            elif ds.ndim == 1 and ds.shape[0] == Z.shape[0]:
+                attach(ds, Z)
+    gt = f["timeseries"]
+    t = scale(gt, "t")
+    for name, ds in gt.items():
+        if name != "t":
+            attach(ds, t)
+    gs = f["surface"]
+    SX, SZ = scale(gs, "X"), scale(gs, "Zrel")
+    for wname, gw in gs.items():
+        if not wname.startswith("window_"):
+            continue
+        x = scale(gw, "x") if "x" in gw else None
+        for name, ds in gw.items():
+            if name == "x" or ds.ndim == 0:
+                continue
+            if ds.ndim == 2:
+                attach(ds, SZ, SX)
+            elif name == "Zs":
+                attach(ds, SX)
+            elif x is not None and ds.shape == x.shape:
+                attach(ds, x)
 
 
 def main(argv=None):

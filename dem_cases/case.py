@@ -6,7 +6,7 @@ checks every key against ``SCHEMA`` (type and allowed range) and returns a ``Cas
 step from the Rayleigh time, the grain-size classes, the estimated grain count, the
 expected outflow and descent rate, and the range of H^ = H B / L^2 the drain covers.
 
-Coordinates follow the paper (Zhou et al.'s silo frame, section 2.1): Z up with Z = 0 at
+Coordinates follow the silo frame of the reference paper ("Granular surface avalanching induced by drainage from a narrow silo", section 2.1): Z up with Z = 0 at
 the lower edge of the orifice. Side orifice: X in [-L, 0], orifice in the wall X = 0.
 Centred bottom orifice: X in [-L, L], orifice centred on X = 0 in the floor Z = 0, and
 L is the half-width as in figure 1(a).

@@ -165,6 +165,7 @@ def render_wallslide(info: dict, run_dir, theta: float = 20.0) -> Path:
     run_dir.mkdir(parents=True, exist_ok=True)
     atomic_write(run_dir / "in.wallslide",
                  render_template(CHUTE_TEMPLATE.with_name("in.wallslide.tmpl").read_text(), values))
+    atomic_write(run_dir / "wallslide.json", json.dumps({"theta_deg": theta}))
     return run_dir / "in.wallslide"
 
 
@@ -188,14 +189,32 @@ def wall_friction(run_dir, np_=1) -> dict:
     ratio = np.abs(half[:, 4]) / np.abs(half[:, 5])
     return {"mu_w_effective": float(np.mean(ratio)),
             "mu_w_effective_se": float(np.std(ratio, ddof=1) / np.sqrt(len(ratio))),
-            "theta_deg": 20.0, "samples": int(len(ratio))}
+            "theta_deg": json.loads((run_dir / "wallslide.json").read_text())["theta_deg"],
+            "samples": int(len(ratio))}
+
+
+def deck_sha(path) -> str:
+    import hashlib
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()[:16]
+
+
+def chute_done(run_dir) -> dict | None:
+    """The record of a finished chute run whose deck is the current one, else None (a run
+    of another material or geometry is never reused)."""
+    run_dir = Path(run_dir)
+    try:
+        rec = json.loads((run_dir / "chute.done").read_text())
+    except (OSError, ValueError):
+        return None
+    return rec if rec.get("deck_sha") == deck_sha(run_dir / "in.chute") else None
 
 
 def run_chute(run_dir, np_=1, quiet=False) -> Path:
     run_dir = Path(run_dir)
     done = run_dir / "chute.done"
-    if done.exists():
+    if chute_done(run_dir):
         return done
+    done.unlink(missing_ok=True)
     for f in (run_dir / "dumps").glob("chute.*.bin"):
         f.unlink()
     cmd = liggghts_command(np_, "in.chute", {}, "log.chute")
@@ -205,11 +224,11 @@ def run_chute(run_dir, np_=1, quiet=False) -> Path:
         err = [ln for ln in p.stdout.splitlines() if "ERROR" in ln]
         raise RunError(f"chute run in {run_dir} failed: {err[:1] or p.stdout[-500:]}")
     meta = json.loads((run_dir / "chute.json").read_text())
-    meta["wall_time"] = time.time() - t0
-    atomic_write(run_dir / "chute.json", json.dumps(meta, indent=2))
-    atomic_write(done, "complete\n")
+    # the wall time lives with the completion record (re-rendering rewrites chute.json)
+    rec = {"deck_sha": deck_sha(run_dir / "in.chute"), "wall_time": time.time() - t0}
+    atomic_write(done, json.dumps(rec, indent=2))
     if not quiet:
-        print(f"[chute] theta = {meta['theta_deg']:.1f} deg done in {meta['wall_time']:.0f} s", flush=True)
+        print(f"[chute] theta = {meta['theta_deg']:.1f} deg done in {rec['wall_time']:.0f} s", flush=True)
     return done
 
 
@@ -221,7 +240,7 @@ def run_family(cal_path, out_dir, np_=1, jobs=2, quiet=False) -> list[Path]:
         d = out_dir / f"theta_{theta:05.2f}"
         render_chute(info, float(theta), d)
         dirs.append(d)
-    pending = [d for d in dirs if not (d / "chute.done").exists()]
+    pending = [d for d in dirs if not chute_done(d)]
     if not quiet:
         print(f"[chute] {len(pending)} of {len(dirs)} inclinations to run, {jobs} at a time", flush=True)
     with ThreadPoolExecutor(max_workers=jobs) as ex:

@@ -1,5 +1,5 @@
 """Quasi-steady avalanching layer driven by the deep flow: sections 2.2-2.3 and (4.6) of
-the reference paper (Zhou et al.).
+the reference paper ("Granular surface avalanching induced by drainage from a narrow silo").
 
 Tilted frame (x, z) at the angle of repose alpha, origin at (X, Z) = (-L/2, H), descending
 with the free surface; x^ = x / (L / cos alpha) in [-1/2, 1/2], h^ = h / h_a,

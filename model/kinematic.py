@@ -1,5 +1,6 @@
 """Deep-flow kinematics of Nedderman & Tuzun (1979) in a narrow silo: section 2.1 of the
-reference paper (Zhou et al.), dimensionless and dimensional.
+reference paper ("Granular surface avalanching induced by drainage from a narrow silo"),
+dimensionless and dimensional.
 
 Dimensionless ("hat") variables, half silo or side-orifice silo, X^ in [-1, 0]:
     X^ = X / L,  Z^ = Z K / L^2,  W^ = W L / Q,  U^ = U L^2 / (K Q),  Psi^ = Psi / Q.

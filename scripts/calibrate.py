@@ -72,7 +72,7 @@ def main(argv=None):
         "mu_w_contact": mat["contact"]["wall_friction"],
         "mu_w_note": "effective grain-wall friction of the front/back wall material: tangential over "
                      "normal wall force on a layer sliding down a plane of it at 20 deg",
-        "wall_times_s": [json.loads((d / "chute.json").read_text()).get("wall_time") for d in dirs],
+        "wall_times_s": [(chute.chute_done(d) or {}).get("wall_time") for d in dirs],
     }
     atomic_json(out / "calibration.json", result)
     # figures: profiles and mu(I)

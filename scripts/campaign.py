@@ -24,7 +24,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from scipy.optimize import curve_fit  # noqa: E402
 
-from scripts.silo_io import atomic_json, replace_dir, save_figure  # noqa: E402
+from scripts.silo_io import atomic_json, load_json_output, replace_dir, save_figure  # noqa: E402
 
 from model import kinematic  # noqa: E402
 from model.scales import G  # noqa: E402
@@ -52,7 +52,7 @@ def main(argv=None):
     ap.add_argument("runs", nargs="+")
     ap.add_argument("-o", "--out", default="reports/campaign")
     a = ap.parse_args(argv)
-    fits = [json.loads((Path(r) / "fit.json").read_text()) for r in a.runs]
+    fits = [load_json_output(Path(r) / "fit.json") for r in a.runs]
     out = Path(a.out)
     tmp = out.with_name(out.name + ".tmp")
     shutil.rmtree(tmp, ignore_errors=True)

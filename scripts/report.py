@@ -2,8 +2,8 @@
 
     python scripts/report.py runs/<case>
 
-Figures follow the paper's comparisons (Zhou et al., sections 4.1-4.2): J_max(Z) and the
-fit of K (figure 8a), W and J profiles with the X_max locus (8b, c), streamlines model
+Figures follow the comparisons of the reference paper ("Granular surface avalanching
+induced by drainage from a narrow silo", sections 4.1-4.2): J_max(Z) and the fit of K (figure 8a), W and J profiles with the X_max locus (8b, c), streamlines model
 beside DEM (11), layer speed with the deep flow subtracted (12), q(x) and k(x) (13), and
 the layer depth with the free surface.
 """
@@ -24,7 +24,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from dem_cases.atomic import atomic_write
-from scripts.silo_io import atomic_json, load_run, replace_dir, save_figure, windows  # noqa: E402
+from scripts.silo_io import atomic_json, load_json_output, load_run, replace_dir, save_figure, windows  # noqa: E402
 
 from model import avalanche, kinematic  # noqa: E402
 from analysis import fields as afields  # noqa: E402
@@ -279,7 +279,7 @@ orifice b = {fit['b'] * 1e3:.1f} mm ({fit['geometry']}). Numbers also in <a href
 def report(run_dir):
     run_dir = Path(run_dir)
     case, F = load_run(run_dir)
-    fit = json.loads((run_dir / "fit.json").read_text())
+    fit = load_json_output(run_dir / "fit.json")
     out = run_dir / "report.tmp"
     shutil.rmtree(out, ignore_errors=True)
     out.mkdir(parents=True)

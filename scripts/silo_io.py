@@ -21,8 +21,30 @@ def load_fields(path) -> dict:
         out = {k: (grp(v) if isinstance(v, h5py.Group) else v[()]) for k, v in g.items()}
         out["attrs"] = {k: (v.decode() if isinstance(v, bytes) else v) for k, v in g.attrs.items()}
         return out
-    with h5py.File(path, "r") as f:
-        return grp(f)
+    try:
+        with h5py.File(path, "r") as f:
+            return grp(f)
+    except FileNotFoundError:
+        raise SystemExit(f"error: {path} does not exist: run `make coarse-grain CASE=...` first") from None
+    except OSError as exc:
+        # an unreadable output must not block make: remove it so that the stage reruns
+        Path(path).unlink(missing_ok=True)
+        raise SystemExit(f"error: {path} is not a readable HDF5 file ({exc}); removed it, "
+                         "rerun make to rebuild it") from None
+
+
+def load_json_output(path) -> dict:
+    """A JSON output of an earlier stage (fit.json); an unreadable one is removed so that
+    make rebuilds it."""
+    path = Path(path)
+    try:
+        return json.loads(path.read_text())
+    except FileNotFoundError:
+        raise SystemExit(f"error: {path} does not exist: run the earlier stage first") from None
+    except ValueError as exc:
+        path.unlink(missing_ok=True)
+        raise SystemExit(f"error: {path} is not valid JSON ({exc}); removed it, rerun make to "
+                         "rebuild it") from None
 
 
 def load_run(run_dir) -> tuple[dict, dict]:

@@ -221,3 +221,105 @@ def test_solid_flux_discharge_obeys_continuity(tmp_path, rng):
     # W at full weight: it is high by about the column's share of the flux (~20 % here)
     assert at["Q"] == pytest.approx(Q, rel=0.02)
     assert at["Q_velocity"] > 1.1 * Q
+
+
+def test_fields_open_in_xarray_with_coordinates(tmp_path, rng):
+    """The exact call a user makes: each group opens with its coordinates attached
+    (netCDF-4 dimension scales), not phony dimensions."""
+    xr = pytest.importorskip("xarray")
+    pytest.importorskip("h5netcdf")
+    L, B, K, Q = 0.03, 0.005, 1.5e-3, 5e-4
+    frames = make_frames(rng, L=L, B=B, K=K, Q=Q, n_frames=12)
+    run, pattern = _run_dir(tmp_path, frames)
+    res = cg.coarse_grain(case_info(L, B), pattern, tmp_path / "f.h5", quiet=True, deep_margin=0.01)
+    ds = xr.open_dataset(tmp_path / "f.h5", group="deep", engine="h5netcdf")
+    assert ds["W"].dims == ("Z", "X")
+    assert ds["J"].dims == ("Z", "Xhalf") and ds["Jmax"].dims == ("Z",)
+    assert np.array_equal(ds["X"].values, res["deep"]["X"]) and ds["X"].attrs["units"] == "m"
+    # a value picked by coordinate is the stored one
+    iz = len(res["deep"]["Z"]) // 2
+    z = res["deep"]["Z"][iz]
+    assert float(ds["W"].sel(Z=z, X=res["deep"]["X"][3])) == res["deep"]["W"][iz, 3]
+    ts = xr.open_dataset(tmp_path / "f.h5", group="timeseries", engine="h5netcdf")
+    assert ts["H"].dims == ("t",)
+    sf = xr.open_dataset(tmp_path / "f.h5", group="surface/window_00", engine="h5netcdf")
+    assert sf["phi"].dims == ("Zrel", "X")
+
+
+def read_legacy_vtk(path):
+    """A minimal reader of the legacy ASCII rectilinear grid, written for this test from
+    the VTK file-format specification (independent of the writer)."""
+    tok = path.read_text().split("\n")
+    assert tok[0].startswith("# vtk DataFile Version") and tok[2] == "ASCII"
+    words = " ".join(tok[3:]).split()
+    out, i = {}, 0
+    while i < len(words):
+        w = words[i]
+        if w == "DIMENSIONS":
+            out["dims"] = tuple(int(v) for v in words[i + 1:i + 4]); i += 4
+        elif w.endswith("_COORDINATES"):
+            n = int(words[i + 1]); out[w[0]] = np.array(words[i + 3:i + 3 + n], float); i += 3 + n
+        elif w == "POINT_DATA":
+            npts = int(words[i + 1]); i += 2
+        elif w == "SCALARS":
+            name = words[i + 1]; i += 6
+            out[name] = np.array(words[i:i + npts], float); i += npts
+        elif w == "VECTORS":
+            name = words[i + 1]; i += 3
+            out[name] = np.array(words[i:i + 3 * npts], float).reshape(npts, 3); i += 3 * npts
+        else:
+            i += 1
+    return out
+
+
+def test_vtk_export_round_trip(tmp_path, rng):
+    from analysis import vtk_export
+    frames = make_frames(rng, n_frames=12)
+    run, pattern = _run_dir(tmp_path, frames)
+    res = cg.coarse_grain(case_info(), pattern, tmp_path / "f.h5", quiet=True, deep_margin=0.01)
+    paths = vtk_export.export(tmp_path / "f.h5", tmp_path / "vtk")
+    assert [p.name for p in paths][:2] == ["deep.vtk", "window_00.vtk"]
+    v = read_legacy_vtk(tmp_path / "vtk" / "deep.vtk")
+    X, Z = res["deep"]["X"], res["deep"]["Z"]
+    assert v["dims"] == (len(X), 1, len(Z))
+    assert np.allclose(v["X"], X, rtol=1e-8) and np.allclose(v["Z"], Z, rtol=1e-8)
+    # point (i, k) is x-fastest: W at row k, column i (9 significant digits written)
+    W = res["deep"]["W"]
+    got = v["V"][:, 2].reshape(len(Z), len(X))
+    fin = np.isfinite(W)
+    assert np.allclose(got[fin], W[fin], rtol=1e-8, atol=0) and np.isnan(got[~fin]).all()
+    assert np.allclose(v["V"][:, 1], 0.0)
+
+
+def test_case_json_is_validated(tmp_path):
+    import json
+    from dem_cases.case import load_case
+    from pathlib import Path
+    case = load_case(Path(__file__).resolve().parents[2] / "dem_cases" / "cases" / "ci-tiny.toml")
+    good = json.loads(case.to_json())
+    f = tmp_path / "case.json"
+    f.write_text(json.dumps(good))
+    assert cg.load_case_info(f)["params"] == good["params"]
+    f.write_text('{"params": {}')
+    with pytest.raises(ValueError, match=r"case = '.*case\.json': not valid JSON"):
+        cg.load_case_info(f)
+    f.write_text(json.dumps({"params": good["params"]}))
+    with pytest.raises(ValueError, match=r"not a case.json written by dem_cases.render \(missing derived, toml\)"):
+        cg.load_case_info(f)
+    edited = json.loads(json.dumps(good))
+    edited["params"]["geometry"]["gap"] = 0.006
+    f.write_text(json.dumps(edited))
+    with pytest.raises(ValueError, match="its params do not match its own case TOML"):
+        cg.load_case_info(f)
+
+
+def test_unreadable_outputs_give_a_message_and_are_rebuilt(tmp_path):
+    from scripts.silo_io import load_fields, load_json_output
+    (tmp_path / "fields.h5").write_bytes(b"\x89HDF\r\n\x1a\n" + b"\0" * 40)   # truncated
+    with pytest.raises(SystemExit, match=r"fields\.h5 is not a readable HDF5 file .*removed it, rerun make"):
+        load_fields(tmp_path / "fields.h5")
+    assert not (tmp_path / "fields.h5").exists()   # so make's stage runs again
+    (tmp_path / "fit.json").write_text('{"K": 0.0017, "K_st')
+    with pytest.raises(SystemExit, match=r"fit\.json is not valid JSON .*removed it"):
+        load_json_output(tmp_path / "fit.json")
+    assert not (tmp_path / "fit.json").exists()

@@ -14,14 +14,16 @@ def test_matches_float_on_many_formats(rng):
     for i, x in enumerate(v):
         f = ("{!r}", "{:g}", "{:.3e}", "{:.17g}", "{:.0f}", "{:+.6E}")[i % 6]
         toks.append(f.format(float(x)))
-    toks += ["1" * 25, "0." + "3" * 30, "12345678901234567890123e-5", "nan", "-inf", "5.", ".5", "1e+05"]
+    toks += ["-0.0", "-0", "+0.0", "1" * 25, "0." + "3" * 30, "12345678901234567890123e-5", "nan", "-inf", "5.", ".5", "1e+05"]
     body = (" ".join(toks[:1000]) + " \n" + "\t".join(toks[1000:]) + "\n").encode()
     out = fastparse.parse(body, len(toks))
     ref = np.array([float(t) for t in toks])
     assert len(out) == len(ref)
     same = (out == ref) | (np.isnan(out) & np.isnan(ref))
     assert same.all(), [toks[i] for i in np.flatnonzero(~same)[:5]]
-    assert np.signbit(out[toks.index("-0.0")]) if "-0.0" in toks else True
+    # the sign of a negative zero survives (== cannot see it)
+    assert np.signbit(out[toks.index("-0.0")]) and np.signbit(out[toks.index("-0")])
+    assert not np.signbit(out[toks.index("+0.0")])
 
 
 def test_rejects_garbage_and_counts():

@@ -1,4 +1,5 @@
 """The runner's guards: lost grains, jams, LIGGGHTS errors, bad arguments."""
+import math
 import os
 import shutil
 
@@ -7,7 +8,7 @@ import pytest
 from dem_cases.case import load_case
 from dem_cases.render import render
 from dem_cases.run import Runner, RunError
-from tests.dem_cases.test_liggghts import CASE
+from tests.dem_cases.test_liggghts import CASE, ROOT
 
 
 @pytest.fixture
@@ -143,3 +144,33 @@ def test_read_only_run_directory_gives_a_message(tmp_path, monkeypatch):
             Runner(tmp_path, np_=1, quiet=True).run()
     finally:
         os.chmod(tmp_path, 0o755)
+
+
+def test_chute_runs_are_reused_only_for_the_same_deck(tmp_path):
+    """chute.done records the deck's hash: a changed material (another deck) is rerun,
+    and the wall time survives a re-render of the same deck."""
+    import json
+    from dataclasses import replace
+    from dem_cases import chute
+    info = chute.load_calibration(ROOT / "dem_cases" / "calibration" / "glass-tiny.toml")
+    d = tmp_path / "theta"
+    chute.render_chute(info, 23.0, d)
+    (d / "chute.done").write_text(json.dumps({"deck_sha": chute.deck_sha(d / "in.chute"), "wall_time": 12.5}))
+    chute.render_chute(info, 23.0, d)                   # same deck: still done
+    assert chute.chute_done(d)["wall_time"] == 12.5
+    case = info["case"]
+    softer = {**case.params, "contact": {**case.params["contact"], "friction": 0.3}}
+    chute.render_chute({**info, "case": replace(case, params=softer)}, 23.0, d)
+    assert chute.chute_done(d) is None                  # another material: rerun
+
+
+def test_wall_slide_reports_its_own_inclination(tmp_path):
+    import json
+    from dem_cases import chute
+    info = chute.load_calibration(ROOT / "dem_cases" / "calibration" / "glass-tiny.toml")
+    chute.render_wallslide(info, tmp_path, theta=17.5)
+    assert json.loads((tmp_path / "wallslide.json").read_text())["theta_deg"] == 17.5
+    deck = (tmp_path / "in.wallslide").read_text()
+    assert "theta = 17.5 deg" in deck
+    gx = float(next(ln.split()[3] for ln in deck.splitlines() if ln.startswith("variable gx")))
+    assert gx == pytest.approx(math.sin(math.radians(17.5)), rel=1e-7)

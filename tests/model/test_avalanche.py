@@ -85,7 +85,14 @@ def test_basal_discharge_is_deep_current():
     x = np.linspace(-0.5, 0.5, 101)
     q, dq = av.basal_discharge(x, H, L, K, a)
     X, Z = av.tilted_line(x, H, L, a)
-    assert np.allclose(q, kinematic.current(X / L, Z * K / L ** 2), atol=1e-12)
+    # against the series current written in the kinematic tests (independent of the
+    # model's images), at the points of the tilted line of PAPER-NOTES:
+    # (X, Z) = (-L/2 + x cos a, H - x sin a)
+    from tests.model.test_kinematic import series_current
+    xx = x * L / math.cos(a)
+    assert np.allclose(X, -L / 2 + xx * math.cos(a)) and np.allclose(Z, H - xx * math.sin(a))
+    ref = np.array([series_current(X[i] / L, Z[i] * K / L ** 2)[0] for i in range(len(x))])
+    assert np.allclose(q, ref, atol=1e-10)
     assert q[0] == pytest.approx(0, abs=1e-12) and q[-1] == pytest.approx(0, abs=1e-12)
     e = 1e-6
     num = (av.basal_discharge(x[1:-1] + e, H, L, K, a)[0] - av.basal_discharge(x[1:-1] - e, H, L, K, a)[0]) / (2 * e)

@@ -5,7 +5,9 @@ import pytest
 from model import kinematic as k
 
 
-@pytest.mark.parametrize("Z", [1e-4, 3e-3, 0.02, 0.1, 0.5, 10.0])
+# largest Z^ = 1: W^ + 1 is still 1e-4 there (at Z^ = 10 W^ is -1 to double precision,
+# which no residual check can see)
+@pytest.mark.parametrize("Z", [1e-4, 3e-3, 0.02, 0.1, 0.5, 1.0])
 def test_diffusion_equation_residual(Z):
     # (2.3) in hat units: dW/dZ = d2W/dX2. Central differences with steps eps have
     # truncation error ~ eps^2 W'''' ~ eps^2 / Z^2 relative; eps = 1e-3 sqrt(Z) keeps it,
@@ -25,7 +27,7 @@ def test_no_flux_walls(Z):
     assert abs(k.horizontal_velocity(0.0, Z)) < 1e-9
 
 
-@pytest.mark.parametrize("Z", [1e-4, 0.01, 0.3, 10.0])
+@pytest.mark.parametrize("Z", [1e-4, 0.01, 0.3, 1.0])
 def test_total_flux_is_minus_one(Z):
     # integral of W^ over [-1, 0] is -1 at every height; Gauss-Legendre with 400 nodes
     # resolves the Gaussian of width sqrt(Z) >= 0.01 to round-off
@@ -79,11 +81,22 @@ def test_max_current_reference_values(Z, J, X):
     assert xm == pytest.approx(X, abs=6e-5)
 
 
+def series_current(X, Z, n=400):
+    """J^ = X^ - Psi^0 from the cosine series, written here from (2.3) independently of
+    model.kinematic: Psi^0 = X^ + 2 sum sin(n pi X^) exp(-(n pi)^2 Z^) / (n pi), so
+    J^ = -2 sum sin(n pi X^) exp(-(n pi)^2 Z^) / (n pi). 400 terms: the tail is below
+    exp(-(400 pi)^2 Z^) < 1e-300 for Z^ >= 1e-3."""
+    m = np.arange(1, n + 1)[:, None] * np.pi
+    X = np.atleast_1d(np.asarray(X, float))[None, :]
+    return -2 * np.sum(np.sin(m * X) * np.exp(-m ** 2 * Z) / m, axis=0)
+
+
 def test_max_current_is_the_maximum():
-    # brute force over a fine X grid (spacing 1e-5: J differs from its max by < 1e-9)
+    # brute force over a fine X grid of the series (spacing 1e-5: J differs from its max
+    # by < 1e-9)
     for Z in (0.003, 0.07, 0.4):
         X = np.linspace(-1, 0, 100001)
-        J = k.current(X, Z)
+        J = series_current(X, Z)
         jm, xm = k.max_current(Z)
         assert jm == pytest.approx(J.max(), abs=1e-9)
         assert jm >= J.max() - 1e-12
@@ -109,9 +122,26 @@ def test_current_nonnegative_and_limits():
 
 
 def test_inverse_of_max_current():
+    # J^max from the brute-force maximum of the series (grid 2e-6: J^max to < 1e-10 of
+    # itself), then inverted: Z^ back to 1e-6 relative (dJ^max/dZ^ is O(1) here)
     Z = np.array([1e-3, 0.01, 0.05, 0.2, 1.0])
-    J = k.max_current(Z)[0]
-    assert np.allclose(k.height_for_current(J), Z, rtol=1e-9)
+    X = np.linspace(-1, 0, 500001)
+    J = np.array([series_current(X, z).max() for z in Z])
+    assert np.allclose(k.height_for_current(J), Z, rtol=1e-6)
+
+
+def test_dimensional_horizontal_velocity_obeys_continuity():
+    """U of DeepFlow against continuity dU/dX + dW/dZ = 0 by central differences: a
+    wrong scale of U (K Q / L^2) or sign fails; differences of step 1e-6 m are accurate to
+    1e-6 relative of the terms at Z >= 5 mm."""
+    L, K, Q = 0.06, 1.3e-3, 6e-4
+    f = k.DeepFlow(L, K, Q)
+    X = np.linspace(-0.055, -0.005, 11)
+    e = 1e-6
+    for Z in (0.005, 0.02, 0.08):
+        dU = (f.U(X + e, Z) - f.U(X - e, Z)) / (2 * e)
+        dW = (f.W(X, Z + e) - f.W(X, Z - e)) / (2 * e)
+        assert np.allclose(dU, -dW, rtol=1e-5, atol=1e-6 * np.abs(dW).max())
 
 
 def test_dimensional_wrappers_side_and_bottom():

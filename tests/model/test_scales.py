@@ -6,7 +6,7 @@ import pytest
 
 from model import scales
 
-# Table 1 (Zhou et al.): run, B (mm), D (mm), Q (mm^2/s), Q^, I_max
+# Table 1 of the reference paper ("Granular surface avalanching induced by drainage from a narrow silo"): run, B (mm), D (mm), Q (mm^2/s), Q^, I_max
 TABLE1 = [
     (1, 3.5, 0.5, 780, 0.44, 0.23), (2, 3.5, 0.5, 460, 0.26, 0.20), (3, 3.5, 0.5, 680, 0.38, 0.22),
     (4, 5, 0.5, 395, 0.23, 0.15), (5, 5, 0.5, 660, 0.39, 0.17), (6, 5, 0.5, 900, 0.52, 0.18),
