@@ -258,7 +258,12 @@ class SiloCoarseGraining:
         cell, kern, wid = self.cell, self.kernel, self.width
         self.deep_grid = Grid.regular(self.xlo, self.xhi, 0.0, max(top, 2 * cell), cell, cell, B)
         self.win_grid = Grid.regular(self.xlo, self.xhi, -0.6 * L, 0.4 * L, cell, cell, B)
-        self.deep = Accumulator(self.deep_grid, kern, wid)
+        # the deep flow is summed in blocks of consecutive frames, for the block bootstrap
+        # of its errors (blocks of >= 3 frames, much longer than the flow's correlation
+        # time at these dump intervals); the whole is the sum of the blocks
+        nsteady = i1 + 1 - i0
+        self.n_blocks = int(np.clip(nsteady // 3, 2, N_BLOCKS))
+        self.blocks = [Accumulator(self.deep_grid, kern, wid) for _ in range(self.n_blocks)]
         self.front = Accumulator(self.deep_grid, kern, wid)
         self.edges = np.linspace(self.t[i0], self.t[i1] + 1e-12, self.n_windows + 1)
         self.wins = [Accumulator(self.win_grid, kern, wid) for _ in range(self.n_windows)]
@@ -275,7 +280,8 @@ class SiloCoarseGraining:
         ins = (x >= self.xlo) & (x <= self.xhi) & (z >= self.zf)  # grains already outside are not in the silo
         x, z, u, w, vol = x[ins], z[ins], u[ins], w[ins], vol[ins]
         mask = self.zc < self.H[j] - self.deep_margin
-        self.deep.add(x, z, u, w, vol, mask)
+        blk = (j - self.i0) * self.n_blocks // (self.i1 + 1 - self.i0)
+        self.blocks[blk].add(x, z, u, w, vol, mask)
         if fr.has("y"):
             fm = fr["y"][ins] < self.D
             self.front.add(x[fm], z[fm], u[fm], w[fm], vol[fm], mask)
@@ -300,9 +306,13 @@ class SiloCoarseGraining:
         return self._conclude()
 
     def _conclude(self) -> dict:
+        self.deep = Accumulator.merged(self.blocks)
         F = self.deep.fields(min_count=3)
         Ff = self.front.fields(min_count=3)
         deep = deep_fields(F, self.deep_grid, self.c0, self.side, self.p["geometry"]["orifice_opening"])
+        deep.update(bootstrap_rows(self.blocks, self.deep_grid, self.c0, self.side, deep))
+        deep["row_frames"] = np.nanmax(F["frames"], axis=1) / max(self.nsteady, 1)
+        boot = deep.pop("bootstrap")
         q_meter = self._metered_discharge()
         surf = self._windows(F)
         at = {"Q": deep["Q"], "Q_velocity": deep["Q_velocity"],
@@ -323,6 +333,7 @@ class SiloCoarseGraining:
               "frames_missing": len(self.missing), "provenance": self.provenance,
               "meter": "outflow.txt over the steady window" if q_meter is not None else "none given",
               "mass_check": self._mass_check(),
+              "bootstrap_blocks": boot["blocks"], "bootstrap_resamples": boot["resamples"],
               "notes": "; ".join(self.notes) or "none"}
         if q_meter:
             deep["Q_row_over_meter"] = deep.pop("Q_row") / q_meter
@@ -393,6 +404,56 @@ class SiloCoarseGraining:
         return surf
 
 
+N_BLOCKS = 12
+N_BOOTSTRAP = 300
+
+
+def _row_flux_current(acc, grid, c0, side):
+    """Solid-flux Q_row and J_max per row of an accumulator, without the full field set
+    (the bootstrap calls it N_BOOTSTRAP times)."""
+    cellv = grid.cell_volume
+    with np.errstate(divide="ignore", invalid="ignore"):
+        frames = acc.frames.reshape(grid.shape)
+        wf = acc.sums["vol_w"].reshape(grid.shape) / (cellv * frames) / c0
+        wf = np.where(acc.sums["count"].reshape(grid.shape) >= 3, wf, np.nan)
+    X = grid.x
+    span = grid.x_edges[-1] - grid.x_edges[0]
+    nh = len(X) if side else int((X <= 0).sum())
+    q_row = -(1.0 if side else 0.5) * span * np.mean(wf, axis=1)
+    import warnings
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)   # rows without data: NaN
+        J = fl.horizontal_current(X[:nh], wf[:, :nh], 0.0)
+        jmax, _ = fl.current_maximum(X[:nh], J)
+    return q_row, np.where(np.isfinite(q_row), jmax, np.nan)
+
+
+def bootstrap_rows(blocks, grid, c0, side, deep, n=N_BOOTSTRAP, seed=20261213) -> dict:
+    """Standard errors per row of the solid-flux discharge Q_row and of J_max / Q from a
+    block bootstrap over the frames: ``n`` resamples of the blocks with replacement
+    (multiplicities from a multinomial), each summed into one accumulator. Rows seen in
+    few blocks (the top of the silo frame, sampled only while the surface was high) get
+    large errors or none (NaN when a row is missing from more than a tenth of the
+    resamples)."""
+    rng = np.random.default_rng(seed)
+    nb = len(blocks)
+    qs, js = [], []
+    for _ in range(n):
+        w = rng.multinomial(nb, np.full(nb, 1.0 / nb))
+        acc = Accumulator.merged(blocks, w)
+        q_row, jmax = _row_flux_current(acc, grid, c0, side)
+        Q = np.nanmean(q_row[np.isfinite(deep["Q_row"])]) if np.isfinite(deep["Q_row"]).any() else np.nan
+        qs.append(q_row)
+        js.append(jmax / Q)
+    qs, js = np.array(qs), np.array(js)
+    seen = np.isfinite(js).mean(axis=0) >= 0.9
+    with np.errstate(invalid="ignore"):
+        q_se = np.where(seen, np.nanstd(qs, axis=0, ddof=1), np.nan)
+        j_se = np.where(seen, np.nanstd(js, axis=0, ddof=1), np.nan)
+    return {"Q_row_se": q_se, "jmax_over_Q_se": j_se,
+            "bootstrap": {"blocks": nb, "resamples": n}}
+
+
 def deep_fields(F, grid, c0, side, b) -> dict:
     """Current, streamfunction and discharge of the steady deep flow. The primary ones
     are built on the solid flux phi V / c0, which obeys continuity; the velocity-based
@@ -437,7 +498,8 @@ def coarse_grain(case_info, dumps, out, kernel="gaussian", width=None, cell=None
 def write_h5(res, out):
     import h5py
     out = Path(out)
-    units = {"Q_row_over_meter": "1", "Q_row_velocity_over_meter": "1", "Q_row": "m^2/s",
+    units = {"Q_row_se": "m^2/s", "jmax_over_Q_se": "1", "row_frames": "1",
+             "Q_row_over_meter": "1", "Q_row_velocity_over_meter": "1", "Q_row": "m^2/s",
              "Q_row_velocity": "m^2/s", "J_velocity": "m^2/s", "Jmax_velocity": "m^2/s",
              "Xmax_velocity": "m", "psi_velocity": "m^2/s", "X": "m", "Z": "m", "phi": "1", "U": "m/s", "W": "m/s", "speed": "m/s", "ke": "m^2/s^2",
              "count": "grains (summed over frames)", "frames": "frames", "J": "m^2/s",
@@ -563,7 +625,8 @@ def main(argv=None):
     except (ValueError, dmp.DumpError) as exc:
         sys.exit(f"error: {exc}")
     at = res["attrs"]
-    print(f"wrote {a.output}: Q = {at['Q'] * 1e6:.1f} mm^2/s from velocities, "
+    print(f"wrote {a.output}: Q = {at["Q"] * 1e6:.1f} mm^2/s from the solid flux "
+          f"({at["Q_velocity"] * 1e6:.1f} from velocities), "
           f"Q_meter = {at['Q_meter'] * 1e6:.1f} mm^2/s, c0 = {at['c0']:.3f}, "
           f"Hdot = {at['Hdot'] * 1e3:.2f} mm/s, {at['frames_steady']} steady frames")
 

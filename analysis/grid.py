@@ -154,6 +154,19 @@ class Accumulator:
         self.sums["vol_e"] += np.bincount(flat, weights=v * (uu ** 2 + ww ** 2), minlength=nx * nz)
         self.sums["count"] += np.bincount(flat, weights=wgt, minlength=nx * nz)
 
+    @classmethod
+    def merged(cls, parts, weights=None):
+        """The accumulator of the union of the frames of ``parts`` (sums add; with
+        ``weights``, part i counts weights[i] times, as a bootstrap resample does)."""
+        first = parts[0]
+        out = cls.__new__(cls)
+        out.__dict__.update({k: v for k, v in first.__dict__.items() if k not in ("sums", "frames", "nframes")})
+        w = np.ones(len(parts)) if weights is None else np.asarray(weights, float)
+        out.sums = {f: sum(wi * p.sums[f] for wi, p in zip(w, parts)) for f in cls.FIELDS}
+        out.frames = sum(wi * p.frames for wi, p in zip(w, parts))
+        out.nframes = int(sum(wi * p.nframes for wi, p in zip(w, parts)))
+        return out
+
     def total_volume(self) -> float:
         return float(self.sums["vol"].sum())
 

@@ -62,3 +62,148 @@ def gap_ratio(K, B):
     kinematic.check_positive("K", K)
     kinematic.check_positive("B", B)
     return K / B
+
+
+# ------------------------------------------------------------------ weighted row fits
+def default_z_min(b: float, D: float) -> float:
+    """Lowest height of a row that enters a fit of (4.5): (4.5) is the point-sink solution,
+    and an orifice of opening b is a point sink only for Z >> b^2 / 4K (the spread of the
+    Green function must exceed the opening). With K of a few D and b = 5-20 D, Z >= 2 b
+    meets that with a factor 2-4 (b^2/4K = b/4 x b/K, b/K <= 8 for K >= b/8), and stays
+    clear of the orifice's own height (Z = 0-b). Never below 10 D."""
+    kinematic.check_positive("b", b)
+    kinematic.check_positive("D", D)
+    return max(2.0 * b, 10.0 * D)
+
+
+_TABLE = {}
+
+
+def _F_inverse_and_slope(j):
+    """Z^ = F^-1(j) of (4.5) and dZ^/dj = 1 / F'(Z^). The inverse starts from a monotone
+    cubic table of F in log Z^ (built once, 1e-6 <= Z^ <= 10) and takes two Newton steps
+    on F itself, so it agrees with kinematic.height_for_current to round-off at a tiny
+    fraction of its cost (the fits call it for every bootstrap and sliding window); F' by
+    a central difference in log Z^ (relative step 1e-5: error below 1e-8)."""
+    from scipy.interpolate import PchipInterpolator
+    j = np.asarray(j, float)
+    if ((j <= 0) | (j >= 1)).any():
+        bad = j[(j <= 0) | (j >= 1)].flat[0]
+        raise ValueError(f"J^max = {bad!r}: allowed range is (0, 1)")
+    if "inv" not in _TABLE:
+        lz = np.linspace(np.log(1e-6), np.log(10.0), 3000)
+        F = kinematic.max_current(np.exp(lz))[0]
+        keep = np.concatenate([[True], np.diff(F) < -1e-14])   # strictly falling
+        _TABLE["inv"] = PchipInterpolator(F[keep][::-1], lz[keep][::-1])
+    e = 1e-5
+
+    def F_and_slope(x):
+        f = kinematic.max_current(x)[0]
+        dF = (kinematic.max_current(x * (1 + e))[0] - kinematic.max_current(x * (1 - e))[0]) / (2 * e * x)
+        return f, dF
+    x = np.exp(_TABLE["inv"](j))
+    for _ in range(2):
+        f, dF = F_and_slope(x)
+        x = np.clip(x - (f - j) / dF, 1e-12, 60.0)
+    _, dF = F_and_slope(x)
+    return x, 1.0 / dF
+
+
+def fit_rows(Z, j, j_se, L, virtual_origin=False) -> dict:
+    """K from rows (Z, J_max/Q +- se) through (4.5), weighted by the rows' errors.
+
+    In Z^ = Z K / L^2, (4.5) reads F^-1(J_max/Q) = (K/L) Z/L: the measured x = F^-1(j)
+    carries the error se_x = |dF^-1/dj| se_j and y = Z/L is exact, so kappa = K/L is a
+    weighted line through the origin, x = kappa y (the paper's fit), or with a virtual
+    origin, x = kappa (y - y0). Standard errors from the row errors, multiplied by
+    sqrt(chi^2/dof) when that exceeds 1 (the model then does not describe the rows to
+    their errors: chi2_dof says by how much)."""
+    Z = kinematic.check_positive("Z", Z).ravel()
+    j = np.asarray(j, float).ravel()
+    s = np.asarray(j_se, float).ravel()
+    kinematic.check_positive("L", L)
+    if not (Z.shape == j.shape == s.shape):
+        raise ValueError(f"Z, j and j_se differ in length: {Z.size}, {j.size}, {s.size}")
+    npar = 2 if virtual_origin else 1
+    if len(Z) < npar + 2:
+        raise ValueError(f"len(Z) = {len(Z)}: at least {npar + 2} rows are needed")
+    if not (np.isfinite(s).all() and (s > 0).all()):
+        raise ValueError("j_se: every row needs a positive, finite standard error")
+    x, dx = _F_inverse_and_slope(j)
+    sx = np.abs(dx) * s
+    y = Z / L
+    w = 1.0 / sx ** 2
+    if virtual_origin:
+        A = np.column_stack([y, -np.ones_like(y)])     # x = kappa y - kappa y0 = a y + c
+        Aw = A * np.sqrt(w)[:, None]
+        p, *_ = np.linalg.lstsq(Aw, x * np.sqrt(w), rcond=None)
+        cov = np.linalg.inv(Aw.T @ Aw)
+        kappa, c = p
+        resid = x - A @ p
+    else:
+        kappa = float(np.sum(w * x * y) / np.sum(w * y * y))
+        cov = np.array([[1.0 / np.sum(w * y * y)]])
+        resid = x - kappa * y
+    chi2 = float(np.sum(w * resid ** 2))
+    dof = len(Z) - npar
+    scale = max(1.0, chi2 / dof)
+    cov = cov * scale
+    out = {"K": float(kappa * L), "K_se": float(np.sqrt(cov[0, 0]) * L), "chi2_dof": chi2 / dof,
+           "rows": int(len(Z)), "residual": resid, "residual_se": sx,
+           "Zhat": x, "Zhat_se": sx}
+    if virtual_origin:
+        y0 = c / kappa
+        # y0 = c / kappa: error by propagation with the covariance of (kappa, c)
+        g = np.array([-c / kappa ** 2, 1.0 / kappa])
+        out.update(Z0=float(y0 * L), Z0_se=float(np.sqrt(g @ cov @ g) * L))
+    # trend of the residuals with height (a model that holds leaves none)
+    sl = np.polyfit(y, resid, 1, w=1 / sx)
+    Aw = np.column_stack([y, np.ones_like(y)]) / sx[:, None]
+    cs = np.linalg.inv(Aw.T @ Aw) * scale
+    out["residual_trend"] = float(sl[0] / L)          # per m of height, in units of Z^
+    out["residual_trend_se"] = float(np.sqrt(cs[0, 0]) / L)
+    return out
+
+
+def local_K(Z, j, j_se, L, window: int = 5) -> dict:
+    """K through the origin on sliding windows of ``window`` consecutive rows: K(Z) at the
+    windows' mean heights with standard errors. One K describes the run only if K(Z) is
+    flat within its errors."""
+    Z = np.asarray(Z, float)
+    o = np.argsort(Z)
+    Z, j, s = Z[o], np.asarray(j, float)[o], np.asarray(j_se, float)[o]
+    zc, K, se = [], [], []
+    for i in range(0, len(Z) - window + 1):
+        f = fit_rows(Z[i:i + window], j[i:i + window], s[i:i + window], L)
+        zc.append(float(Z[i:i + window].mean()))
+        K.append(f["K"])
+        se.append(f["K_se"])
+    return {"Z": np.array(zc), "K": np.array(K), "K_se": np.array(se), "window": window}
+
+
+def fit_deep_flow(Z, j, j_se, L, z_min, min_frames=None, row_frames=None) -> dict:
+    """The deep-flow verdict of one run: the rows used (Z >= z_min, finite errors,
+    0.02 < j < 0.98, and seen in at least ``min_frames`` of the steady frames when
+    given), K through the origin and with a virtual origin, K from the lower and the upper
+    half of the rows, the local K(Z), and whether the halves agree (within 2 combined
+    standard errors) and the residuals show a trend (beyond 2 standard errors)."""
+    Z, j, s = (np.asarray(a, float) for a in (Z, j, j_se))
+    ok = (Z >= z_min) & np.isfinite(j) & np.isfinite(s) & (s > 0) & (j > 0.02) & (j < 0.98)
+    if row_frames is not None and min_frames is not None:
+        ok &= np.asarray(row_frames, float) >= min_frames
+    if ok.sum() < 6:
+        raise ValueError(f"z_min = {z_min:.4g} m: only {int(ok.sum())} usable rows above it "
+                         "(6 needed); lower z_min or give a deeper run")
+    Zr, jr, sr = Z[ok], j[ok], s[ok]
+    origin = fit_rows(Zr, jr, sr, L)
+    virtual = fit_rows(Zr, jr, sr, L, virtual_origin=True)
+    med = np.median(Zr)
+    lo, hi = Zr <= med, Zr > med
+    lower, upper = fit_rows(Zr[lo], jr[lo], sr[lo], L), fit_rows(Zr[hi], jr[hi], sr[hi], L)
+    diff = upper["K"] - lower["K"]
+    diff_se = float(np.hypot(upper["K_se"], lower["K_se"]))
+    return {"rows": ok, "z_min": float(z_min), "origin": origin, "virtual_origin": virtual,
+            "lower": lower, "upper": upper, "halves_differ_by": float(diff),
+            "halves_differ_se": diff_se, "halves_agree": bool(abs(diff) <= 2 * diff_se),
+            "trend_flag": bool(abs(origin["residual_trend"]) > 2 * origin["residual_trend_se"]),
+            "local": local_K(Zr, jr, sr, L, window=max(3, min(7, int(ok.sum()) // 3)))}

@@ -71,7 +71,46 @@ def load_calibration(case):
     return None, None
 
 
-def fit_run(run_dir) -> dict:
+def deep_verdict(deep, Q, L, b, D, z_min=None) -> dict:
+    """The weighted deep-flow fit (model.calibrate.fit_deep_flow) on the rows of fields.h5:
+    solid-flux J_max/Q with its block-bootstrap error, rows above z_min (default
+    model.calibrate.default_z_min(b, D)) seen in at least a quarter of the steady frames."""
+    z_min = calibrate.default_z_min(b, D) if z_min is None else z_min
+    if "jmax_over_Q_se" not in deep:
+        raise SystemExit("error: fields.h5 has no per-row errors (deep/jmax_over_Q_se): "
+                         "coarse-grain the run again with this version")
+    v = calibrate.fit_deep_flow(deep["Z"], deep["Jmax"] / Q, deep["jmax_over_Q_se"], L, z_min,
+                                min_frames=0.25, row_frames=deep.get("row_frames"))
+    o, vo = v["origin"], v["virtual_origin"]
+    rows = v["rows"]
+    out = {"K": o["K"], "K_stderr": o["K_se"], "K_chi2_dof": o["chi2_dof"],
+           "K_virtual_origin": vo["K"], "K_virtual_origin_stderr": vo["K_se"],
+           "Z0": vo["Z0"], "Z0_stderr": vo["Z0_se"],
+           "K_lower_half": v["lower"]["K"], "K_lower_half_stderr": v["lower"]["K_se"],
+           "K_upper_half": v["upper"]["K"], "K_upper_half_stderr": v["upper"]["K_se"],
+           "halves_agree": v["halves_agree"], "halves_differ_by": v["halves_differ_by"],
+           "halves_differ_stderr": v["halves_differ_se"],
+           "residual_trend_per_m": o["residual_trend"], "residual_trend_stderr": o["residual_trend_se"],
+           "residual_trend_flag": v["trend_flag"], "z_min": v["z_min"], "rows_used": int(rows.sum()),
+           "fit_rule": "rows with Z >= z_min (default max(2 b, 10 D)), 0.02 < J_max/Q < 0.98, "
+                       "a bootstrap error, seen in >= 25 % of the steady frames; weighted by "
+                       "the block-bootstrap errors",
+           "local_K": {"Z": v["local"]["Z"].tolist(), "K": v["local"]["K"].tolist(),
+                       "K_se": v["local"]["K_se"].tolist(), "window_rows": v["local"]["window"]},
+           "Z_data": deep["Z"][rows].tolist(), "Jmax_data": (deep["Jmax"][rows] / Q).tolist(),
+           "Jmax_se_data": deep["jmax_over_Q_se"][rows].tolist(),
+           "Xmax_data": (deep["Xmax"][rows] / L).tolist(),
+           "residual_data": o["residual"].tolist(), "residual_se_data": o["residual_se"].tolist()}
+    if "Q_row_over_meter" in deep:
+        r = deep["Q_row_over_meter"][rows]
+        off = np.abs(r - 1) > 0.02
+        out["row_flux_over_meter"] = r.tolist()
+        out["rows_off_meter"] = int(off.sum())
+        out["row_flux_over_meter_range"] = [float(np.nanmin(r)), float(np.nanmax(r))]
+    return out
+
+
+def fit_run(run_dir, z_min=None) -> dict:
     run_dir = Path(run_dir)
     case, F = load_run(run_dir)
     p = case["params"]
@@ -80,11 +119,17 @@ def fit_run(run_dir) -> dict:
     at, deep = F["attrs"], F["deep"]
     Q = float(at["Q"])
     c0 = float(at["c0"])
-    ok = deep_rows(deep, Q, b)
-    if ok.sum() < 3:
-        raise SystemExit(f"error: {run_dir}: fewer than 3 usable J_max rows (0.02 < J_max/Q < 0.98)")
+    try:
+        verdict = deep_verdict(deep, Q, L, b, D, z_min)
+    except ValueError as exc:
+        raise SystemExit(f"error: {run_dir}: {exc}") from None
     Z, X = deep["Z"], deep["Xhalf"]
-    K, K_se = calibrate.fit_kinematic_constant(Z[ok], deep["Jmax"][ok] / Q, L)
+    ok = np.zeros(len(Z), bool)
+    ok[np.searchsorted(Z, verdict["Z_data"])] = True
+    K, K_se = verdict["K"], verdict["K_stderr"]
+    # the paper's unweighted fit over every complete row above b/2, for comparison
+    old = deep_rows(deep, Q, b)
+    K_all, K_all_se = calibrate.fit_kinematic_constant(Z[old], deep["Jmax"][old] / Q, L)
     Kp, Kp_se = calibrate.fit_kinematic_constant_profiles(X, Z[ok], deep["W"][ok][:, :len(X)], L, Q, K0=K)
     flow = kinematic.DeepFlow(L, K, Q)
     XX, ZZ = np.meshgrid(X, Z[ok])
@@ -96,15 +141,15 @@ def fit_run(run_dir) -> dict:
         "Q_meter": float(at["Q_meter"]), "Q_ratio": float(at["Q_ratio"]),
         "H_steady": [float(v) for v in at.get("H_steady", [float("nan")] * 2)],
         "c0": c0, "Hdot": float(at["Hdot"]),
-        "K": K, "K_stderr": K_se, "K_profiles": Kp, "K_profiles_stderr": Kp_se,
+        **verdict,
+        "K_unweighted_all_rows": K_all, "K_unweighted_all_rows_stderr": K_all_se,
+        "K_profiles": Kp, "K_profiles_stderr": Kp_se,
         "lambda": calibrate.gap_ratio(K, B), "lambda_stderr": K_se / B,
-        "rows_used": int(ok.sum()), "Z_range": [float(Z[ok].min()), float(Z[ok].max())],
+        "Z_range": [float(Z[ok].min()), float(Z[ok].max())],
         "Hhat_range": [float(scales.submergence(Z[ok].min(), B, L)),
                        float(scales.submergence(Z[ok].max(), B, L))],
         "nrms": {"W": nrms(W_model, deep["W"][ok][:, :len(X)]),
                  "J": nrms(J_model, deep["J"][ok])},
-        "Jmax_data": (deep["Jmax"][ok] / Q).tolist(), "Xmax_data": (deep["Xmax"][ok] / L).tolist(),
-        "Z_data": Z[ok].tolist(),
     }
     wins = [w for w in windows(F) if "k" in w]
     alphas = [float(w["attrs"]["alpha"]) for w in wins if np.isfinite(w["attrs"]["alpha"])]
@@ -163,10 +208,14 @@ def fit_run(run_dir) -> dict:
 
 def main(argv=None):
     argv = argv if argv is not None else sys.argv[1:]
-    if len(argv) != 1:
-        raise SystemExit("usage: python scripts/fit.py runs/<case>")
-    run_dir = Path(argv[0])
-    res = fit_run(run_dir)
+    import argparse
+    ap = argparse.ArgumentParser(description="Fit the paper's model to one run (writes fit.json)")
+    ap.add_argument("run_dir")
+    ap.add_argument("--z-min", type=float, default=None,
+                    help="lowest row height (m) in the K fit; default max(2 b, 10 D)")
+    a = ap.parse_args(argv)
+    run_dir = Path(a.run_dir)
+    res = fit_run(run_dir, a.z_min)
     run_json = run_dir / "run.json"
     if run_json.is_file():
         import json

@@ -32,10 +32,43 @@ from analysis import fields as afields  # noqa: E402
 plt.rcParams.update({"figure.dpi": 110, "font.size": 9, "axes.grid": True, "grid.alpha": 0.3})
 
 
+def fig_local_K(fit, out):
+    """Is one K enough? Local K(Z) on sliding windows of rows, the two halves and the
+    global fits; and the residuals of the global fit against Z."""
+    fig, (a, b) = plt.subplots(1, 2, figsize=(8.4, 3.6))
+    lk = fit["local_K"]
+    Zl, Kl, sl = (np.array(lk[k]) for k in ("Z", "K", "K_se"))
+    a.errorbar(Zl * 1e3, Kl * 1e3, yerr=sl * 1e3, fmt="ko", ms=3, capsize=2,
+               label=f"local, {lk['window_rows']} rows")
+    zr = np.array(fit["Z_data"]) * 1e3
+    for key, col, lab in (("K", "b", "all rows, through the origin"),
+                          ("K_virtual_origin", "g", f"virtual origin Z0 = {fit['Z0'] * 1e3:.1f} mm")):
+        a.axhspan((fit[key] - fit[key + ("_stderr")]) * 1e3, (fit[key] + fit[key + "_stderr"]) * 1e3,
+                  color=col, alpha=0.2)
+        a.axhline(fit[key] * 1e3, color=col, lw=1, label=lab)
+    med = np.median(zr)
+    for key, zz in (("K_lower_half", (zr.min(), med)), ("K_upper_half", (med, zr.max()))):
+        a.errorbar(np.mean(zz), fit[key] * 1e3, xerr=0.5 * (zz[1] - zz[0]), yerr=fit[key + "_stderr"] * 1e3,
+                   fmt="s", color="C3", ms=5, capsize=3)
+    a.plot([], [], "s", color="C3", label="lower / upper half")
+    a.set_xlabel("Z (mm)")
+    a.set_ylabel("K (mm)")
+    a.set_title("K by height" + ("" if fit["halves_agree"] else ": halves disagree"))
+    a.legend(fontsize=7)
+    b.errorbar(zr, fit["residual_data"], yerr=fit["residual_se_data"], fmt="ko", ms=3, capsize=2)
+    b.axhline(0, color="k", lw=0.8)
+    b.set_xlabel("Z (mm)")
+    b.set_ylabel(r"$F^{-1}(J_{max}/Q) - Z K/L^2$")
+    b.set_title("residuals of the fit through the origin"
+                + (" (trend flagged)" if fit["residual_trend_flag"] else ""))
+    save_figure(fig, out)
+
+
 def fig_jmax(fit, L, K, out):
     fig, ax = plt.subplots(figsize=(4.2, 3.6))
     Z = np.array(fit["Z_data"])
-    ax.plot(fit["Jmax_data"], Z / L, "ko", ms=3, label="DEM")
+    ax.errorbar(fit["Jmax_data"], Z / L, xerr=fit.get("Jmax_se_data"), fmt="ko", ms=3, capsize=2,
+                label="DEM (block-bootstrap errors)")
     zz = np.linspace(max(Z.min(), 1e-4), Z.max(), 200)
     jm, _ = kinematic.max_current(zz * K / L ** 2)
     ax.plot(jm, zz / L, "b-", label=f"(4.5), K = {K * 1e3:.3f} mm")
@@ -210,6 +243,11 @@ def fig_depth(F, fit, av, out):
 
 
 CAPTIONS = {
+    "local_K.png": "Left: K fitted through the origin on sliding windows of rows (dots), on the "
+                   "lower and upper half of the rows (squares), and over all rows through the "
+                   "origin and with a virtual origin (bands: one standard error). Right: "
+                   "residuals of the fit through the origin against height; (4.5) with one K "
+                   "leaves none.",
     "jmax.png": "Maximum horizontal current J_max/Q against height Z/L: DEM rows (dots) and the "
                 "fitted relation (4.5) (line), from which K is calibrated (paper figure 8a).",
     "W_profiles.png": "Vertical velocity profiles W(X) at several heights: DEM (dots) against the "
@@ -236,7 +274,24 @@ def write_index(out_dir, fit, figs):
         ("ratio solid flux / meter", f"{fit['Q_ratio']:.3f}"),
         ("Q from the gap-averaged velocity alone (mm^2/s)", f"{fit['Q_velocities'] * 1e6:.1f}"),
         ("steady window, mean height H (mm)", f"{fit['H_steady'][0] * 1e3:.1f} to {fit['H_steady'][1] * 1e3:.1f}"),
-        ("K from J_max(Z), (4.5) (mm)", f"{fit['K'] * 1e3:.3f} +- {fit['K_stderr'] * 1e3:.3f}"),
+        ("K from J_max(Z), (4.5), weighted, through the origin (mm)",
+         f"{fit['K'] * 1e3:.3f} +- {fit['K_stderr'] * 1e3:.3f} (chi^2/dof {fit['K_chi2_dof']:.1f}, "
+         f"{fit['rows_used']} rows, Z >= {fit['z_min'] * 1e3:.0f} mm)"),
+        ("K with a virtual origin Z0 (mm)", f"{fit['K_virtual_origin'] * 1e3:.3f} +- "
+         f"{fit['K_virtual_origin_stderr'] * 1e3:.3f}, Z0 = {fit['Z0'] * 1e3:.1f} +- {fit['Z0_stderr'] * 1e3:.1f} mm"),
+        ("K, lower / upper half of the rows (mm)",
+         f"{fit['K_lower_half'] * 1e3:.3f} +- {fit['K_lower_half_stderr'] * 1e3:.3f} / "
+         f"{fit['K_upper_half'] * 1e3:.3f} +- {fit['K_upper_half_stderr'] * 1e3:.3f}: "
+         + ("agree" if fit["halves_agree"] else
+            f"DISAGREE by {fit['halves_differ_by'] * 1e3:.3f} +- {fit['halves_differ_stderr'] * 1e3:.3f} mm")),
+        ("residuals of the J_max fit against Z", "TREND (one K does not describe the run)"
+         if fit["residual_trend_flag"] else "no trend beyond 2 standard errors"),
+        ("rows' solid flux / meter", (f"{fit['row_flux_over_meter_range'][0]:.3f} to "
+                                      f"{fit['row_flux_over_meter_range'][1]:.3f}; "
+                                      f"{fit['rows_off_meter']} of {fit['rows_used']} rows off by > 2 %")
+         if "row_flux_over_meter_range" in fit else "no meter"),
+        ("K, paper's unweighted fit over every row above b/2 (mm)",
+         f"{fit['K_unweighted_all_rows'] * 1e3:.3f} +- {fit['K_unweighted_all_rows_stderr'] * 1e3:.3f}"),
         ("K from W(X) profiles (mm)", f"{fit['K_profiles'] * 1e3:.3f} +- {fit['K_profiles_stderr'] * 1e3:.3f}"),
         ("lambda = K/B", f"{fit['lambda']:.3f} (paper: 0.26)"),
         ("measured surface angle (deg)", f"{fit['surface_angle_deg']:.1f}"),
@@ -285,8 +340,9 @@ def report(run_dir):
     out.mkdir(parents=True)
     L, K, Q = fit["L"], fit["K"], fit["Q"]
     av = fit.get("avalanche", {})
-    figs = ["jmax.png", "W_profiles.png", "J_profiles.png"]
+    figs = ["jmax.png", "local_K.png", "W_profiles.png", "J_profiles.png"]
     fig_jmax(fit, L, K, out / "jmax.png")
+    fig_local_K(fit, out / "local_K.png")
     fig_profiles(F, fit, L, K, Q, out / "W_profiles.png", out / "J_profiles.png")
     if fit["geometry"] == "side" and any("k" in w for w in windows(F)):
         fig_streamlines(F, fit, av, out / "streamlines.png")

@@ -2,6 +2,7 @@
 meter agrees with the grain count, a killed run resumes without losing or duplicating a
 frame, and the whole pipeline (coarse-graining, fit, report) runs on the result."""
 import json
+import math
 import os
 import re
 import shutil
@@ -172,9 +173,23 @@ def test_pipeline_on_ci_tiny(tiny_run):
     subprocess.run([sys.executable, "scripts/fit.py", str(d)], check=True, cwd=ROOT, env=env)
     subprocess.run([sys.executable, "scripts/report.py", str(d)], check=True, cwd=ROOT, env=env)
     fit = json.loads((d / "fit.json").read_text())
-    # the two discharges (velocities, meter) agree as the paper's PTV and scale did (<= 20 %)
-    assert 0.8 < fit["Q_ratio"] < 1.2
-    assert fit["K"] > 0 and fit["K_stderr"] < 0.2 * fit["K"]
+    case = json.loads((d / "case.json").read_text())["params"]
+    D, b = case["grains"]["diameter"], case["geometry"]["orifice_opening"]
+    # the solid flux through the rows and the meter measure one discharge; the paper's
+    # PTV and scale agreed to 5-26 %, the solid flux is conserved: within 10 %
+    assert 0.9 < fit["Q_ratio"] < 1.1
+    # Beverloo-type discharge Q = C g^1/2 (b - k D)^3/2 with C = 0.36, k = 1.6 fitted to
+    # eight other runs of this harness (wider silos, other gaps and orifices); ci-tiny's
+    # silo is only 12 D wide (Mankoc et al. 2007: the discharge depends on the width
+    # below L = b + 30 D), so 30 % allows for that
+    q_bev = 0.36 * math.sqrt(9.81) * (b - 1.6 * D) ** 1.5
+    assert fit["Q_meter"] == pytest.approx(q_bev, rel=0.3)
+    # settled, slightly polydisperse spheres between smooth walls 4 D apart
+    assert 0.54 < fit["c0"] < 0.64
+    # the kinematic constant of the literature is a few grain diameters (Nedderman &
+    # Tuzun 1979: 2-3 D; Choi, Kudrolli & Bazant 2005: 1.3 D; the paper's lambda = 0.26
+    # gives 1 D at B = 4 D); 0.5-5 D brackets all of them
+    assert 0.5 * D < fit["K"] < 5 * D and fit["K_stderr"] < 0.3 * fit["K"]
     for f in ("index.html", "summary.json", "jmax.png", "W_profiles.png", "J_profiles.png"):
         assert (d / "report" / f).is_file()
 

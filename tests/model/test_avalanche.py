@@ -137,3 +137,30 @@ def test_composite_streamfunction_matches_deep_flow_below_layer():
 def test_bad_input(call):
     with pytest.raises(ValueError, match=r"(q\^|x\^|H|Q\^) = "):
         call()
+
+
+def test_dimensional_layer_and_composite_velocity():
+    """k(x) of `dimensional` against a quadrature of (u-bar f)^2 / 2 over the depth with
+    the profile of PAPER-NOTES written here, f = 7/3 - 35/6 eta^3/2 + 7/2 eta^5/2; and the
+    layer speed of `velocity` integrated along a normal line of the tilted frame gives
+    back q(x) (Simpson on 2001 points: 1e-6 relative; the interpolation of the layer
+    solution between its 201 stations: 1e-3)."""
+    m = av.AvalancheModel(L=0.06, K=1.5e-3, Q=6e-4, B=0.005, D=0.0005, mu_w=0.2327, mu0=0.38, chi=1.2)
+    H = 0.3
+    sol = m.solve(H)
+    d = m.dimensional(sol)
+    f = lambda e: 7 / 3 - 35 / 6 * e ** 1.5 + 3.5 * e ** 2.5
+    eta = np.linspace(0, 1, 2001)
+    from scipy.integrate import simpson
+    i = len(d["x"]) // 2
+    k_ref = 0.5 * d["ubar"][i] ** 2 * d["h"][i] * simpson(f(eta) ** 2, x=eta)
+    assert d["k"][i] == pytest.approx(k_ref, rel=1e-6)
+    assert d["q"][i] == pytest.approx(d["ubar"][i] * d["h"][i], rel=1e-12)
+    # normal line through the station x_i: points from the free surface to the base
+    ca, sa = math.cos(m.alpha), math.sin(m.alpha)
+    zz = d["z"][i] - eta * d["h"][i]              # tilted-frame normal coordinate
+    X = -m.L / 2 + d["x"][i] * ca + zz * sa       # inverse of AvalancheModel.to_tilted
+    Z = H - d["x"][i] * sa + zz * ca
+    _, _, u = m.velocity(X[1:], Z[1:], H, sol)    # just below the surface: inside the layer
+    q_num = simpson(np.concatenate([[u[0]], u]), x=eta * d["h"][i])
+    assert q_num == pytest.approx(d["q"][i], rel=1e-3)

@@ -42,3 +42,63 @@ def test_bad_input():
     with pytest.raises(ValueError, match="L = "):
         calibrate.fit_kinematic_constant([0.01, 0.02], [0.5, 0.4], -1)
     assert calibrate.gap_ratio(1.3e-3, 5e-3) == pytest.approx(0.26)
+
+
+def _rows(K, L, Z, rng=None, rel_se=0.0):
+    j = kinematic.max_current(Z * K / L ** 2)[0]
+    se = np.maximum(rel_se * j, 1e-12) if rel_se else np.full_like(j, 1e-6)
+    if rng is not None:
+        j = j + se * rng.standard_normal(j.size)
+    return j, se
+
+
+def test_weighted_fit_recovers_K_and_its_error_covers_it(rng):
+    """Rows from (4.5) with known K: exact rows give K to round-off; with Gaussian noise of
+    the stated size, K -+ K_se covers the true K in about 68 % of 400 seeds (binomial
+    sd 2.3 %; the chi^2 inflation of the error when chi^2/dof > 1 adds a few per cent):
+    accepted 0.60-0.82."""
+    L, K = 0.03, 1.7e-3
+    Z = np.linspace(0.02, 0.05, 16)
+    j, se = _rows(K, L, Z)
+    f = calibrate.fit_rows(Z, j, se, L)
+    assert f["K"] == pytest.approx(K, rel=1e-6)
+    fv = calibrate.fit_rows(Z, j, se, L, virtual_origin=True)
+    assert fv["K"] == pytest.approx(K, rel=1e-5) and abs(fv["Z0"]) < 1e-6
+    hits, hits_v = 0, 0
+    for _ in range(400):
+        jn, sn = _rows(K, L, Z, rng, rel_se=0.03)
+        f = calibrate.fit_rows(Z, jn, sn, L)
+        hits += abs(f["K"] - K) <= f["K_se"]
+        fv = calibrate.fit_rows(Z, jn, sn, L, virtual_origin=True)
+        hits_v += abs(fv["K"] - K) <= fv["K_se"]
+    assert 0.60 <= hits / 400 <= 0.82
+    assert 0.60 <= hits_v / 400 <= 0.82
+
+
+def test_virtual_origin_and_the_verdict_see_a_shifted_sink(rng):
+    """Rows of a sink displaced to Z0 = -8 mm: the fit with a virtual origin finds Z0 and
+    K; through the origin the halves disagree and the residuals trend with Z."""
+    L, K, Z0 = 0.03, 1.7e-3, -0.008
+    Z = np.linspace(0.015, 0.06, 24)
+    j, se = _rows(K, L, Z - Z0)
+    se = np.full_like(j, 2e-3)
+    j = j + se * rng.standard_normal(j.size)
+    v = calibrate.fit_deep_flow(Z, j, se, L, z_min=0.015)
+    fv = v["virtual_origin"]
+    assert fv["K"] == pytest.approx(K, abs=3 * fv["K_se"])
+    assert fv["Z0"] == pytest.approx(Z0, abs=3 * fv["Z0_se"])
+    assert not v["halves_agree"] and v["trend_flag"]
+    assert v["local"]["K"][-1] < v["local"]["K"][0]    # local K falls with height
+    # the same rows from a sink at the origin: one K, no flag
+    j0, _ = _rows(K, L, Z)
+    v0 = calibrate.fit_deep_flow(Z, j0 + se * rng.standard_normal(j.size), se, L, z_min=0.015)
+    assert v0["halves_agree"] and not v0["trend_flag"]
+
+
+def test_fit_rule_and_bad_rows():
+    assert calibrate.default_z_min(0.010, 0.001) == pytest.approx(0.020)
+    assert calibrate.default_z_min(0.005, 0.001) == pytest.approx(0.010)
+    with pytest.raises(ValueError, match=r"z_min = 0.05 m: only \d+ usable rows"):
+        calibrate.fit_deep_flow(np.linspace(0.01, 0.06, 20), np.full(20, 0.3), np.full(20, 0.01), 0.03, 0.05)
+    with pytest.raises(ValueError, match="j_se: every row needs a positive"):
+        calibrate.fit_rows(np.linspace(0.01, 0.06, 5), np.full(5, 0.3), np.zeros(5), 0.03)
