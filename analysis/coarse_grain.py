@@ -625,8 +625,8 @@ def main(argv=None):
     except (ValueError, dmp.DumpError) as exc:
         sys.exit(f"error: {exc}")
     at = res["attrs"]
-    print(f"wrote {a.output}: Q = {at["Q"] * 1e6:.1f} mm^2/s from the solid flux "
-          f"({at["Q_velocity"] * 1e6:.1f} from velocities), "
+    print(f"wrote {a.output}: Q = {at['Q'] * 1e6:.1f} mm^2/s from the solid flux "
+          f"({at['Q_velocity'] * 1e6:.1f} from velocities), "
           f"Q_meter = {at['Q_meter'] * 1e6:.1f} mm^2/s, c0 = {at['c0']:.3f}, "
           f"Hdot = {at['Hdot'] * 1e3:.2f} mm/s, {at['frames_steady']} steady frames")
 
