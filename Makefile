@@ -16,7 +16,7 @@ ANALYSIS_SRC := $(wildcard analysis/*.py)
 RENDER_SRC   := dem_cases/case.py dem_cases/render.py dem_cases/template/in.silo.tmpl
 CALIBRATIONS := $(wildcard dem_cases/calibration/*.json)
 
-.PHONY: help deps liggghts venv demo run render estimate coarse-grain fit report campaign calibrate test bench figures clean-case
+.PHONY: help deps liggghts venv demo run render estimate publish reference coarse-grain fit report campaign calibrate test bench figures clean-case
 .SECONDARY:
 .DELETE_ON_ERROR:
 
@@ -27,6 +27,8 @@ help:  ## list the targets
 	@echo "make run CASE=name NP=2   DEM run of one case (resumes after an interruption)"
 	@echo "make report CASE=name     coarse-grain, fit and report one case"
 	@echo "make campaign             every campaign case and reports/campaign/ (or make -j2 campaign NP=1)"
+	@echo "make publish CASE=name    copy a finished run's compact outputs to reference/<case>"
+	@echo "make reference            the reference campaign report from reference/ alone"
 	@echo "make bench                benchmarks (speed-ups and throughputs measured in one run)"
 	@echo "make figures              model figures (paper figures 2 and 4) in reports/model/"
 	@echo "make calibrate            mu(I) calibration of the material (writes dem_cases/calibration/glass.json)"
@@ -96,6 +98,18 @@ reports/campaign/index.html: $(foreach c,$(CAMPAIGN),runs/$(c)/fit.json) scripts
 campaign: deps
 	@$(MAKE) --no-print-directory NP=$(NP) reports/campaign/index.html
 	@echo "campaign report: reports/campaign/index.html"
+
+# ------------------------------------------------------------------ reference
+REFERENCE := $(sort $(dir $(wildcard reference/*/fit.json)))
+
+publish: | $(VENV)/.installed  ## copy a finished run's compact outputs to reference/<case>
+	$(PY) scripts/reference.py runs/$(CASE)
+
+# the reference campaign's report from the committed compact outputs alone (no DEM)
+reference: | $(VENV)/.installed
+	@test -n "$(REFERENCE)" || { echo "error: no reference/<case>/fit.json committed yet" >&2; exit 1; }
+	$(PY) scripts/campaign.py $(REFERENCE) -o reports/reference
+	@echo "reference report: reports/reference/index.html"
 
 # ----------------------------------------------------------------- calibration
 # regenerates the committed dem_cases/calibration/glass.json (about 15 min on 2 cores)

@@ -57,12 +57,17 @@ def chute_profiles(run_dir, dz=None) -> dict:
         phi = acc["vol"] / V
         u = acc["mu"] / acc["m"]
         wbar = acc["mw"] / acc["m"]
+        # one sign convention, compressive-positive (P > 0): the kinetic parts are
+        # rho <w'w'> and rho <u'w'>; LIGGGHTS's per-atom stress (times volume) is
+        # tensile-positive, so the contact parts change sign
         kin_zz = (acc["mww"] - acc["m"] * wbar ** 2) / V
         kin_xz = (acc["muw"] - acc["m"] * u * wbar) / V
         con_zz = -acc["szz"] / V
-        con_xz = acc["sxz"] / V
+        con_xz = -acc["sxz"] / V
     P = np.nan_to_num(con_zz) + np.nan_to_num(kin_zz)
-    tau = np.nan_to_num(con_xz) + np.nan_to_num(kin_xz)
+    # tau: the downslope traction of the material above on the material below, i.e.
+    # minus the compressive-positive sigma_xz (positive in a flow down +x)
+    tau = -(np.nan_to_num(con_xz) + np.nan_to_num(kin_xz))
     keep = acc["n"] > 0
     last = np.flatnonzero(keep)[-1] + 1
     sl = slice(0, last)
@@ -75,8 +80,8 @@ def chute_profiles(run_dir, dz=None) -> dict:
     # lithostatic check: P(z) = rho g cos(theta) * integral of phi from z to the top
     P_weight = rho * G * math.cos(theta) * np.cumsum((phi * dz)[::-1])[::-1]
     return {"z": zc, "phi": phi, "u": u, "gamma": gamma, "P": P, "tau": tau,
-            "P_kinetic": kin_zz[sl], "P_contact": con_zz[sl], "tau_kinetic": kin_xz[sl],
-            "tau_contact": con_xz[sl], "mu": mu, "I": I, "P_weight": P_weight,
+            "P_kinetic": kin_zz[sl], "P_contact": con_zz[sl], "tau_kinetic": -kin_xz[sl],
+            "tau_contact": -con_xz[sl], "mu": mu, "I": I, "P_weight": P_weight,
             "theta_deg": meta["theta_deg"], "D": D, "zbase": meta["zbase"], "frames": nf,
             "density": rho}
 

@@ -67,6 +67,18 @@ def main(argv=None):
     lam_se = float(np.sqrt(1 / np.sum(w * B * B)))
     summary = {"runs": [f["case"] for f in fits], "lambda": lam, "lambda_stderr": lam_se,
                "paper_lambda": PAPER_LAMBDA}
+    # K = K0 + lambda' B, weighted, when the runs span two gaps or more (errors scaled by
+    # sqrt(chi^2/dof) when that exceeds 1)
+    affine = None
+    if len(np.unique(B)) >= 2 and len(fits) >= 3:
+        A = np.column_stack([np.ones_like(B), B]) / Kse[:, None]
+        p_, *_ = np.linalg.lstsq(A, K / Kse, rcond=None)
+        chi2 = float(np.sum((K / Kse - A @ p_) ** 2))
+        cov = np.linalg.inv(A.T @ A) * max(1.0, chi2 / max(len(K) - 2, 1))
+        affine = {"K0": float(p_[0]), "K0_stderr": float(np.sqrt(cov[0, 0])),
+                  "lambda": float(p_[1]), "lambda_stderr": float(np.sqrt(cov[1, 1])),
+                  "chi2_dof": chi2 / max(len(K) - 2, 1)}
+        summary["affine_K0_plus_lambda_B"] = affine
     figs = []
     # figure 9: K against B; and K against D at fixed B
     fig, axes = plt.subplots(1, 2, figsize=(8, 3.4))
@@ -74,6 +86,9 @@ def main(argv=None):
     bb = np.linspace(0, B.max() * 1.1, 10)
     axes[0].plot(bb * 1e3, lam * bb * 1e3, "b-", label=f"K = {lam:.3f} B (fit)")
     axes[0].plot(bb * 1e3, PAPER_LAMBDA * bb * 1e3, "b--", lw=0.8, label="K = 0.26 B (paper)")
+    if affine:
+        axes[0].plot(bb * 1e3, (affine["K0"] + affine["lambda"] * bb) * 1e3, "g-",
+                     label=f"K = {affine['K0'] * 1e3:.2f} mm + {affine['lambda']:.3f} B")
     axes[0].set_xlabel("gap B (mm)")
     axes[0].set_ylabel("kinematic constant K (mm)")
     axes[0].set_title("K against B (fig. 9)")
@@ -94,6 +109,23 @@ def main(argv=None):
     save_figure(fig, tmp / "K_vs_B_D.png")
     figs.append(("K_vs_B_D.png", "Kinematic constant K fitted per run against the gap B, with "
                  "K = lambda B (paper figure 9), and against the grain size D at fixed B."))
+    # finite size: lambda = K/B against the silo's width in grains
+    LD = np.array([f["L"] / f["D"] for f in fits])
+    if len(np.unique(np.round(LD))) >= 2:
+        fig, ax = plt.subplots(figsize=(4.4, 3.4))
+        ax.errorbar(LD, K / B, yerr=Kse / B, fmt="ko", ms=4, capsize=2, label="DEM, K through the origin")
+        Kv = np.array([f.get("K_virtual_origin", np.nan) for f in fits])
+        Kvs = np.array([f.get("K_virtual_origin_stderr", np.nan) for f in fits])
+        if np.isfinite(Kv).any():
+            ax.errorbar(LD + 0.6, Kv / B, yerr=Kvs / B, fmt="gs", ms=4, capsize=2, label="DEM, virtual origin")
+        ax.axhline(PAPER_LAMBDA, color="b", ls="--", lw=0.8, label="paper, 0.26 (L/D = 79-120)")
+        ax.set_xlabel("L / D")
+        ax.set_ylabel(r"$\lambda = K/B$")
+        ax.set_title("Size ladder")
+        ax.legend(fontsize=7)
+        save_figure(fig, tmp / "lambda_vs_LD.png")
+        figs.append(("lambda_vs_LD.png", "lambda = K/B of each run against the silo width in grain "
+                     "diameters, with the paper's value (measured at L/D = 79-120)."))
     # figure 10: collapse with H^
     fig, axes = plt.subplots(1, 2, figsize=(8, 3.4))
     for f in fits:
@@ -178,6 +210,9 @@ def main(argv=None):
 img{{max-width:100%}}</style></head><body>
 <h1>Campaign: {len(fits)} DEM runs against the kinematic model</h1>
 <p>Fitted lambda = K/B = {lam:.3f} +- {lam_se:.3f} (paper: 0.26 for glass beads).
+{(f"K = K0 + lambda B: K0 = {affine['K0'] * 1e3:.2f} +- {affine['K0_stderr'] * 1e3:.2f} mm, "
+  f"lambda = {affine['lambda']:.3f} +- {affine['lambda_stderr']:.3f} (chi^2/dof {affine['chi2_dof']:.1f}).")
+ if affine else "K = K0 + lambda B needs runs at two gaps or more."}
 Numbers in <a href="summary.json">summary.json</a>.</p>
 {body}
 <h2>Runs in the form of Table 1 (DEM above, the paper's experiments below)</h2>

@@ -323,3 +323,32 @@ def test_unreadable_outputs_give_a_message_and_are_rebuilt(tmp_path):
     with pytest.raises(SystemExit, match=r"fit\.json is not valid JSON .*removed it"):
         load_json_output(tmp_path / "fit.json")
     assert not (tmp_path / "fit.json").exists()
+
+
+def test_front_wall_fields_and_mass_check(tmp_path, rng):
+    """Grains within one D of the front wall move at half the speed of the rest (a
+    camera's view of a sheared gap): deep/front/W is half of the W of the kinematic model,
+    the gap average lies between; with bins the descent windows hold exactly the grains'
+    volume (mass_check = 1), with the Gaussian all but what leaves their open ends."""
+    L, B, K, Q = 0.03, 0.005, 1.5e-3, 5e-4
+    frames = make_frames(rng, L=L, B=B, K=K, Q=Q, n_frames=16)
+    slow = []
+    for s, d in frames:
+        e = d.copy()
+        fm = e[:, 3] < 0.001
+        e[fm, 5:8] *= 0.5
+        slow.append((s, e))
+    run, pattern = _run_dir(tmp_path, slow)
+    res = cg.coarse_grain(case_info(L, B), pattern, tmp_path / "f.h5", quiet=True, deep_margin=0.01,
+                          kernel="bins")
+    deep = res["deep"]
+    Z, X = deep["Z"], deep["X"]
+    rows = (Z > 0.015) & np.isfinite(deep["front"]["W"]).all(axis=1)
+    XX, ZZ = np.meshgrid(X, Z[rows])
+    model = kinematic.DeepFlow(L, K, Q).W(XX, ZZ)
+    # bins of 1 mm average the model over a cell: 5 % of the mean descent rate
+    assert np.abs(deep["front"]["W"][rows] - 0.5 * model).max() < 0.05 * Q / L
+    assert np.all(np.abs(deep["W"][rows]) > np.abs(deep["front"]["W"][rows]))
+    assert res["attrs"]["mass_check"] == pytest.approx(1.0, abs=1e-12)
+    g = cg.coarse_grain(case_info(L, B), pattern, tmp_path / "g.h5", quiet=True, deep_margin=0.01)
+    assert 0.98 < g["attrs"]["mass_check"] <= 1.0 + 1e-12

@@ -89,3 +89,40 @@ def test_gaussian_kernel_weights_are_the_cell_integrals():
     assert np.allclose(got[kept] * ref[kept].sum() / got[kept].sum(), ref[kept], rtol=1e-12)
     assert got.sum() == pytest.approx(V, rel=1e-12)
     assert ref[~kept].sum() < 6e-3 * V
+
+
+def test_layer_profiles_of_a_synthetic_layer():
+    """A layer of depth h with the profile (2.15), u = u-bar f(eta) downslope, under a
+    surface tilted at alpha through (-L/2, 0), over a uniform deep flow V0. The base is
+    where |V - V0| falls below 10 % of its peak, u-bar f(0) = 7/3 u-bar, i.e. at the
+    eta_b with f(eta_b) = 0.7/3 (solved here); then h = eta_b h, q = u-bar h int_0^eta_b f
+    and k = u-bar^2 h / 2 int_0^eta_b f^2. The grid (0.5 mm) and the sampling of the normal
+    lines (dz/4) put h within 0.3 mm and q, k within 3 % away from the walls."""
+    from scipy.integrate import quad
+    from scipy.optimize import brentq
+    L, c0, a = 0.03, 0.6, math.radians(24.0)
+    h, ub, w0 = 0.004, 0.02, -0.01
+    f = lambda e: 7 / 3 - 35 / 6 * e ** 1.5 + 3.5 * e ** 2.5
+    X = np.linspace(-L + 0.00025, -0.00025, 60)
+    Z = np.linspace(-0.6 * L + 0.00025, 0.4 * L - 0.00025, 60)
+    XX, ZZ = np.meshgrid(X, Z)
+    ca, sa = math.cos(a), math.sin(a)
+    dX, dZ = XX + L / 2, ZZ
+    zt = dX * sa + dZ * ca                      # normal coordinate, 0 on the surface
+    eta = -zt / h
+    phi = 0.5 * c0 * (1 - np.tanh(zt / 0.0003))
+    # above the surface (where the smoothed phi still counts) grains move with it
+    u = np.where(eta <= 1, ub * f(np.clip(eta, 0, 1)), 0.0)
+    U0, W0 = np.zeros_like(XX), np.full_like(XX, w0)
+    U, W = U0 + u * ca, W0 - u * sa
+    p = fl.layer_profiles(X, Z, phi, U, W, U0, W0, a, -L / 2, 0.0, c0, 0.5 * c0)
+    eb = brentq(lambda e: f(e) - 0.1 * 7 / 3, 0.01, 1.0)
+    mid = np.abs(p["x"]) < 0.3 * L / ca          # clear of the walls
+    # the peak sits at the surface, which the sampled points reach only to within dz/4
+    assert p["peak_speed"] == pytest.approx(7 / 3 * ub, rel=0.03)
+    assert np.abs(p["h"][mid] - eb * h).max() < 3e-4
+    assert np.allclose(p["zsurf"][mid], 0.0, atol=1e-4)
+    q_ref = ub * h * quad(f, 0, eb)[0]
+    k_ref = 0.5 * ub ** 2 * h * quad(lambda e: f(e) ** 2, 0, eb)[0]
+    assert np.allclose(p["q"][mid], q_ref, rtol=0.03)
+    assert np.allclose(p["k"][mid], k_ref, rtol=0.03)
