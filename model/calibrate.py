@@ -191,19 +191,24 @@ def fit_deep_flow(Z, j, j_se, L, z_min, min_frames=None, row_frames=None) -> dic
     ok = (Z >= z_min) & np.isfinite(j) & np.isfinite(s) & (s > 0) & (j > 0.02) & (j < 0.98)
     if row_frames is not None and min_frames is not None:
         ok &= np.asarray(row_frames, float) >= min_frames
-    if ok.sum() < 6:
-        raise ValueError(f"z_min = {z_min:.4g} m: only {int(ok.sum())} usable rows above it "
-                         "(6 needed); lower z_min or give a deeper run")
+    n = int(ok.sum())
+    if n < 4:
+        raise ValueError(f"z_min = {z_min:.4g} m: only {n} usable rows above it (4 needed for a "
+                         "K with an error, 6 for the halves); lower z_min or give a deeper run")
     Zr, jr, sr = Z[ok], j[ok], s[ok]
     origin = fit_rows(Zr, jr, sr, L)
     virtual = fit_rows(Zr, jr, sr, L, virtual_origin=True)
-    med = np.median(Zr)
-    lo, hi = Zr <= med, Zr > med
-    lower, upper = fit_rows(Zr[lo], jr[lo], sr[lo], L), fit_rows(Zr[hi], jr[hi], sr[hi], L)
-    diff = upper["K"] - lower["K"]
-    diff_se = float(np.hypot(upper["K_se"], lower["K_se"]))
-    return {"rows": ok, "z_min": float(z_min), "origin": origin, "virtual_origin": virtual,
-            "lower": lower, "upper": upper, "halves_differ_by": float(diff),
-            "halves_differ_se": diff_se, "halves_agree": bool(abs(diff) <= 2 * diff_se),
-            "trend_flag": bool(abs(origin["residual_trend"]) > 2 * origin["residual_trend_se"]),
-            "local": local_K(Zr, jr, sr, L, window=max(3, min(7, int(ok.sum()) // 3)))}
+    out = {"rows": ok, "z_min": float(z_min), "origin": origin, "virtual_origin": virtual,
+           "trend_flag": bool(abs(origin["residual_trend"]) > 2 * origin["residual_trend_se"]),
+           "lower": None, "upper": None, "halves_differ_by": float("nan"),
+           "halves_differ_se": float("nan"), "halves_agree": None, "local": None}
+    if n >= 6:   # halves of >= 3 rows each, and sliding windows
+        med = np.median(Zr)
+        lo, hi = Zr <= med, Zr > med
+        lower, upper = fit_rows(Zr[lo], jr[lo], sr[lo], L), fit_rows(Zr[hi], jr[hi], sr[hi], L)
+        diff = upper["K"] - lower["K"]
+        diff_se = float(np.hypot(upper["K_se"], lower["K_se"]))
+        out.update(lower=lower, upper=upper, halves_differ_by=float(diff), halves_differ_se=diff_se,
+                   halves_agree=bool(abs(diff) <= 2 * diff_se),
+                   local=local_K(Zr, jr, sr, L, window=max(3, min(7, n // 3))))
+    return out

@@ -82,12 +82,13 @@ def deep_verdict(deep, Q, L, b, D, z_min=None) -> dict:
     v = calibrate.fit_deep_flow(deep["Z"], deep["Jmax"] / Q, deep["jmax_over_Q_se"], L, z_min,
                                 min_frames=0.25, row_frames=deep.get("row_frames"))
     o, vo = v["origin"], v["virtual_origin"]
+    nan = float("nan")
     rows = v["rows"]
     out = {"K": o["K"], "K_stderr": o["K_se"], "K_chi2_dof": o["chi2_dof"],
            "K_virtual_origin": vo["K"], "K_virtual_origin_stderr": vo["K_se"],
            "Z0": vo["Z0"], "Z0_stderr": vo["Z0_se"],
-           "K_lower_half": v["lower"]["K"], "K_lower_half_stderr": v["lower"]["K_se"],
-           "K_upper_half": v["upper"]["K"], "K_upper_half_stderr": v["upper"]["K_se"],
+           "K_lower_half": (v["lower"] or {}).get("K", nan), "K_lower_half_stderr": (v["lower"] or {}).get("K_se", nan),
+           "K_upper_half": (v["upper"] or {}).get("K", nan), "K_upper_half_stderr": (v["upper"] or {}).get("K_se", nan),
            "halves_agree": v["halves_agree"], "halves_differ_by": v["halves_differ_by"],
            "halves_differ_stderr": v["halves_differ_se"],
            "residual_trend_per_m": o["residual_trend"], "residual_trend_stderr": o["residual_trend_se"],
@@ -96,7 +97,8 @@ def deep_verdict(deep, Q, L, b, D, z_min=None) -> dict:
                        "a bootstrap error, seen in >= 25 % of the steady frames; weighted by "
                        "the block-bootstrap errors",
            "local_K": {"Z": v["local"]["Z"].tolist(), "K": v["local"]["K"].tolist(),
-                       "K_se": v["local"]["K_se"].tolist(), "window_rows": v["local"]["window"]},
+                       "K_se": v["local"]["K_se"].tolist(), "window_rows": v["local"]["window"]}
+           if v["local"] else None,
            "Z_data": deep["Z"][rows].tolist(), "Jmax_data": (deep["Jmax"][rows] / Q).tolist(),
            "Jmax_se_data": deep["jmax_over_Q_se"][rows].tolist(),
            "Xmax_data": (deep["Xmax"][rows] / L).tolist(),

@@ -37,9 +37,10 @@ def fig_local_K(fit, out):
     global fits; and the residuals of the global fit against Z."""
     fig, (a, b) = plt.subplots(1, 2, figsize=(8.4, 3.6))
     lk = fit["local_K"]
-    Zl, Kl, sl = (np.array(lk[k]) for k in ("Z", "K", "K_se"))
-    a.errorbar(Zl * 1e3, Kl * 1e3, yerr=sl * 1e3, fmt="ko", ms=3, capsize=2,
-               label=f"local, {lk['window_rows']} rows")
+    if lk:
+        Zl, Kl, sl = (np.array(lk[k]) for k in ("Z", "K", "K_se"))
+        a.errorbar(Zl * 1e3, Kl * 1e3, yerr=sl * 1e3, fmt="ko", ms=3, capsize=2,
+                   label=f"local, {lk['window_rows']} rows")
     zr = np.array(fit["Z_data"]) * 1e3
     for key, col, lab in (("K", "b", "all rows, through the origin"),
                           ("K_virtual_origin", "g", f"virtual origin Z0 = {fit['Z0'] * 1e3:.1f} mm")):
@@ -48,12 +49,15 @@ def fig_local_K(fit, out):
         a.axhline(fit[key] * 1e3, color=col, lw=1, label=lab)
     med = np.median(zr)
     for key, zz in (("K_lower_half", (zr.min(), med)), ("K_upper_half", (med, zr.max()))):
+        if not np.isfinite(fit[key]):
+            continue
         a.errorbar(np.mean(zz), fit[key] * 1e3, xerr=0.5 * (zz[1] - zz[0]), yerr=fit[key + "_stderr"] * 1e3,
                    fmt="s", color="C3", ms=5, capsize=3)
     a.plot([], [], "s", color="C3", label="lower / upper half")
     a.set_xlabel("Z (mm)")
     a.set_ylabel("K (mm)")
-    a.set_title("K by height" + ("" if fit["halves_agree"] else ": halves disagree"))
+    a.set_title("K by height" + {True: "", False: ": halves disagree",
+                                 None: " (too few rows for halves)"}[fit["halves_agree"]])
     a.legend(fontsize=7)
     b.errorbar(zr, fit["residual_data"], yerr=fit["residual_se_data"], fmt="ko", ms=3, capsize=2)
     b.axhline(0, color="k", lw=0.8)
@@ -282,7 +286,7 @@ def write_index(out_dir, fit, figs):
         ("K, lower / upper half of the rows (mm)",
          f"{fit['K_lower_half'] * 1e3:.3f} +- {fit['K_lower_half_stderr'] * 1e3:.3f} / "
          f"{fit['K_upper_half'] * 1e3:.3f} +- {fit['K_upper_half_stderr'] * 1e3:.3f}: "
-         + ("agree" if fit["halves_agree"] else
+         + ("agree" if fit["halves_agree"] else "too few rows (< 6) for halves" if fit["halves_agree"] is None else
             f"DISAGREE by {fit['halves_differ_by'] * 1e3:.3f} +- {fit['halves_differ_stderr'] * 1e3:.3f} mm")),
         ("residuals of the J_max fit against Z", "TREND (one K does not describe the run)"
          if fit["residual_trend_flag"] else "no trend beyond 2 standard errors"),
