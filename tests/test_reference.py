@@ -1,0 +1,38 @@
+"""The reference campaign's report rebuilds from the committed compact outputs alone, and
+each committed case is self-consistent (what `make reference` relies on)."""
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+CASES = sorted(p.parent for p in (ROOT / "reference").glob("*/fit.json"))
+
+
+@pytest.mark.skipif(not CASES, reason="no reference case committed")
+def test_reference_report_rebuilds_from_committed_outputs(tmp_path):
+    subprocess.run([sys.executable, "scripts/campaign.py", *map(str, CASES), "-o", str(tmp_path / "rep")],
+                   check=True, cwd=ROOT, capture_output=True)
+    s = json.loads((tmp_path / "rep" / "summary.json").read_text())
+    assert s["runs"] == [json.loads((c / "fit.json").read_text())["case"] for c in CASES]
+    assert (tmp_path / "rep" / "index.html").is_file()
+
+
+@pytest.mark.parametrize("case", CASES, ids=[c.name for c in CASES])
+def test_reference_case_is_complete_and_consistent(case):
+    import h5py
+    for f in ("case.json", "fields.h5", "fit.json", "run.json", "fill.json", "PROVENANCE.md",
+              "report/index.html", "report/local_K.png"):
+        assert (case / f).is_file(), f
+    fit = json.loads((case / "fit.json").read_text())
+    params = json.loads((case / "case.json").read_text())["params"]
+    assert fit["case"] == case.name == params["case"]["name"]
+    with h5py.File(case / "fields.h5") as f:
+        # the fit is of these fields: same discharge, same case
+        assert f.attrs["case"] == case.name
+        assert fit["Q"] == pytest.approx(float(f.attrs["Q"]), rel=1e-12)
+        assert not str(f.attrs["harness_version"]).endswith("-dirty")
+    # the committed run is not a partial one: the meter's outflow was steady
+    assert json.loads((case / "run.json").read_text())["outflow_linearity_R2"] > 0.99
