@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from dem_cases.case import bulk_solid_fraction, steady_rows, surface_height
+from dem_cases.case import bulk_solid_fraction, steady_rows, surface_height, surface_height_from_count
 
 from . import dumps as dmp
 from . import fields as fl
@@ -243,7 +243,7 @@ class SiloCoarseGraining:
             raise ValueError(f"bulk solid fraction of the first frame is {c0:.3f}: expected a settled "
                              "bed (0.3-0.75); the first dump must be a packed silo")
         self.t = heads[:, 0] * self.d["timestep"]
-        self.H = H = zf + heads[:, 1] * self.v_mean / (self.span * B * c0)
+        self.H = H = surface_height_from_count(heads[:, 1], self.v_mean, self.span, B, c0, zf)
         tw = p["drain"].get("transient_widths", 1.0)
         steady = np.flatnonzero(steady_rows(p, H, H[0]))
         if len(steady) < 3:

@@ -289,11 +289,12 @@ def bulk_solid_fraction(x, z, r, xmin, xmax, zfloor, H, B, D):
     return float(np.sum(4 / 3 * np.pi * r[inside] ** 3) / ((hi - lo) * (xmax - xmin - 2 * D) * B))
 
 
-def surface_height_from_count(params, fill, atoms):
-    """Mean surface height (m) from the grain count, at the settled fill's packing."""
+def surface_height_from_count(atoms, grain_volume, span, gap, c0, zfloor):
+    """Mean surface height (m) of a bed of ``atoms`` grains of mean volume
+    ``grain_volume`` at the bulk packing c0: zfloor + N v / (span B c0). The one rule of
+    the runner's steady window and of the coarse-graining's H(t)."""
     import numpy as np
-    zf = -params["geometry"]["orifice_height"]
-    return zf + (fill["fill_height"] - zf) * np.asarray(atoms, float) / fill["atoms"]
+    return zfloor + np.asarray(atoms, float) * grain_volume / (span * gap * c0)
 
 
 GRAINS_MAX = 10_000_000

@@ -170,16 +170,19 @@ def max_overlap(pos, r):
     return float(max((r[pairs[:, 0]] + r[pairs[:, 1]] - d).max(), 0.0))
 
 
-def steady_window(params, fill, atoms):
-    """steady_rows with H estimated from the grain count at the fill's packing."""
-    return steady_rows(params, surface_height_from_count(params, fill, atoms), fill["fill_height"])
+def steady_window(params, derived, fill, atoms):
+    """steady_rows with H from the grain count at the fill's measured packing."""
+    g = params["geometry"]
+    H = lambda n: surface_height_from_count(n, derived["grain_volume_mean"], derived["span"], g["gap"],
+                                            fill["solid_fraction"], -g["orifice_height"])
+    return steady_rows(params, H(atoms), H(fill["atoms"]))
 
 
-def outflow_checks(params, fill, outflow):
+def outflow_checks(params, derived, fill, outflow):
     """Outflow rate (kg/s) and R^2 of the metered mass against time over the steady window,
     and the window (s); outflow rows as in outflow.txt."""
     t_, m_ = outflow[:, 0], outflow[:, 2]
-    sel = steady_window(params, fill, outflow[:, 4])
+    sel = steady_window(params, derived, fill, outflow[:, 4])
     r2 = mdot = float("nan")
     if sel.sum() >= 3 and np.ptp(m_[sel]) > 0:
         coef = np.polyfit(t_[sel], m_[sel], 1)
@@ -300,7 +303,7 @@ class Runner:
         with atomic_path(self.dir / "outflow.txt") as tmp:
             np.savetxt(tmp, outflow, fmt="%.10g",
                        header="time_s time_since_open_s metered_mass_kg metered_count atoms")
-        mdot, r2, win = outflow_checks(self.params, fill, outflow)
+        mdot, r2, win = outflow_checks(self.params, self.derived, fill, outflow)
         version = re.search(r"LIGGGHTS \(Version ([^,]+)", out)
         steps_run = int(rows[-1, 0]) - s0
         info = {"liggghts_version": version.group(1) if version else "unknown", "np": self.np,
@@ -443,7 +446,7 @@ class Runner:
             # (cheap, from outflow.txt) and mark the run current for make
             info = json.loads((self.dir / "run.json").read_text())
             fill = json.loads((self.dir / "fill.json").read_text())
-            mdot, r2, win = outflow_checks(self.params, fill, np.loadtxt(self.dir / "outflow.txt", ndmin=2))
+            mdot, r2, win = outflow_checks(self.params, self.derived, fill, np.loadtxt(self.dir / "outflow.txt", ndmin=2))
             info.update(outflow_rate_kg_s=mdot, outflow_linearity_R2=r2, steady_window_s=win)
             atomic_write(self.dir / "run.json", json.dumps(info, indent=2))
             os.utime(self.dir / "dumps.done")

@@ -69,3 +69,11 @@ def test_chute_profiles_one_sign_convention(tmp_path, rng):
     # the old error, kinetic shear added with the contact's opposite sign, is far off
     old = p["tau_contact"][mid] - p["tau_kinetic"][mid]
     assert not np.allclose(old, tc * phi + rho * phi * 0.5 * s ** 2, rtol=0.1)
+    # the bulk average (3 D above the base to 3 D below the surface): mu = tau / P, where
+    # phi cancels, = (tau_c + rho s^2/2) / (P_c + rho s^2); I = gamma D / sqrt(P / rho_s)
+    b = rheology.bulk(p)
+    assert b["mu"] == pytest.approx((tc + rho * 0.5 * s ** 2) / (Pc + rho * s ** 2), rel=0.02)
+    assert b["phi"] == pytest.approx(0.55, rel=0.03)
+    I_ref = gamma * D / np.sqrt(np.mean(p["P"][mid]) / rho)
+    assert b["I"] == pytest.approx(I_ref, rel=0.05) and b["flowing"]
+    assert b["surface"] == pytest.approx(H, abs=D)

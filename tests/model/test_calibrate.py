@@ -98,7 +98,8 @@ def test_virtual_origin_and_the_verdict_see_a_shifted_sink(rng):
 def test_fit_rule_and_bad_rows():
     assert calibrate.default_z_min(0.010, 0.001) == pytest.approx(0.020)
     assert calibrate.default_z_min(0.005, 0.001) == pytest.approx(0.010)
-    with pytest.raises(ValueError, match=r"z_min = 0.05 m: only \d+ usable rows"):
-        calibrate.fit_deep_flow(np.linspace(0.01, 0.06, 20), np.full(20, 0.3), np.full(20, 0.01), 0.03, 0.05)
+    # 20 rows from 10 to 60 mm: 2 above 55 mm, fewer than the 4 a K with an error needs
+    with pytest.raises(ValueError, match=r"z_min = 0.055 m: only 2 usable rows"):
+        calibrate.fit_deep_flow(np.linspace(0.01, 0.06, 20), np.full(20, 0.3), np.full(20, 0.01), 0.03, 0.055)
     with pytest.raises(ValueError, match="j_se: every row needs a positive"):
         calibrate.fit_rows(np.linspace(0.01, 0.06, 5), np.full(5, 0.3), np.zeros(5), 0.03)
