@@ -624,6 +624,8 @@ def main(argv=None):
                            run_info=run_info)
     except (ValueError, dmp.DumpError) as exc:
         sys.exit(f"error: {exc}")
+    except KeyboardInterrupt:
+        sys.exit(f"\ninterrupted: {a.output} not written (outputs appear only when complete)")
     at = res["attrs"]
     print(f"wrote {a.output}: Q = {at['Q'] * 1e6:.1f} mm^2/s from the solid flux "
           f"({at['Q_velocity'] * 1e6:.1f} from velocities), "
