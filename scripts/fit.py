@@ -75,12 +75,30 @@ def deep_verdict(deep, Q, L, b, D, z_min=None) -> dict:
     """The weighted deep-flow fit (model.calibrate.fit_deep_flow) on the rows of fields.h5:
     solid-flux J_max/Q with its block-bootstrap error, rows above z_min (default
     model.calibrate.default_z_min(b, D)) seen in at least a quarter of the steady frames."""
-    z_min = calibrate.default_z_min(b, D) if z_min is None else z_min
     if "jmax_over_Q_se" not in deep:
         raise SystemExit("error: fields.h5 has no per-row errors (deep/jmax_over_Q_se): "
                          "coarse-grain the run again with this version")
-    v = calibrate.fit_deep_flow(deep["Z"], deep["Jmax"] / Q, deep["jmax_over_Q_se"], L, z_min,
-                                min_frames=0.25, row_frames=deep.get("row_frames"))
+    rule = "given"
+    if z_min is None:
+        z_min, rule = calibrate.default_z_min(b, D), "default max(2 b, 10 D)"
+    args = dict(min_frames=0.25, row_frames=deep.get("row_frames"))
+    j, se = deep["Jmax"] / Q, deep["jmax_over_Q_se"]
+    try:
+        v = calibrate.fit_deep_flow(deep["Z"], j, se, L, z_min, **args)
+    except ValueError:
+        # a shallow run has too few rows clear of the orifice: lower z_min to the 4th
+        # usable row from the top (never below b/2) and say so; those rows lie in the
+        # orifice's near field, where (4.5) is not meant to hold
+        usable = np.flatnonzero(np.isfinite(j) & np.isfinite(se) & (se > 0) & (j > 0.02) & (j < 0.98)
+                                & (deep["Z"] > 0.5 * b)
+                                & (np.asarray(deep.get("row_frames", np.ones_like(j))) >= 0.25))
+        if len(usable) < 4:
+            raise
+        lowered = float(deep["Z"][usable][-4])
+        rule = (f"lowered from {z_min * 1e3:.1f} mm ({rule}) to {lowered * 1e3:.1f} mm: fewer than "
+                "4 rows above it; the rows used lie in the orifice's near field")
+        z_min = lowered
+        v = calibrate.fit_deep_flow(deep["Z"], j, se, L, z_min, **args)
     o, vo = v["origin"], v["virtual_origin"]
     nan = float("nan")
     rows = v["rows"]
@@ -92,7 +110,8 @@ def deep_verdict(deep, Q, L, b, D, z_min=None) -> dict:
            "halves_agree": v["halves_agree"], "halves_differ_by": v["halves_differ_by"],
            "halves_differ_stderr": v["halves_differ_se"],
            "residual_trend_per_m": o["residual_trend"], "residual_trend_stderr": o["residual_trend_se"],
-           "residual_trend_flag": v["trend_flag"], "z_min": v["z_min"], "rows_used": int(rows.sum()),
+           "residual_trend_flag": v["trend_flag"], "z_min": v["z_min"], "z_min_rule": rule,
+           "rows_used": int(rows.sum()),
            "fit_rule": "rows with Z >= z_min (default max(2 b, 10 D)), 0.02 < J_max/Q < 0.98, "
                        "a bootstrap error, seen in >= 25 % of the steady frames; weighted by "
                        "the block-bootstrap errors",

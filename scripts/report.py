@@ -281,6 +281,7 @@ def write_index(out_dir, fit, figs):
         ("K from J_max(Z), (4.5), weighted, through the origin (mm)",
          f"{fit['K'] * 1e3:.3f} +- {fit['K_stderr'] * 1e3:.3f} (chi^2/dof {fit['K_chi2_dof']:.1f}, "
          f"{fit['rows_used']} rows, Z >= {fit['z_min'] * 1e3:.0f} mm)"),
+        ("rows in the fit", f"Z >= {fit['z_min'] * 1e3:.1f} mm: {fit.get('z_min_rule', '')}"),
         ("K with a virtual origin Z0 (mm)", f"{fit['K_virtual_origin'] * 1e3:.3f} +- "
          f"{fit['K_virtual_origin_stderr'] * 1e3:.3f}, Z0 = {fit['Z0'] * 1e3:.1f} +- {fit['Z0_stderr'] * 1e3:.1f} mm"),
         ("K, lower / upper half of the rows (mm)",

@@ -103,3 +103,18 @@ def test_fit_rule_and_bad_rows():
         calibrate.fit_deep_flow(np.linspace(0.01, 0.06, 20), np.full(20, 0.3), np.full(20, 0.01), 0.03, 0.055)
     with pytest.raises(ValueError, match="j_se: every row needs a positive"):
         calibrate.fit_rows(np.linspace(0.01, 0.06, 5), np.full(5, 0.3), np.zeros(5), 0.03)
+
+
+def test_fit_script_lowers_z_min_for_a_shallow_run_and_says_so():
+    """A run whose deep rows stop just above 2 b (the demo: rows to about 22 mm with
+    b = 10 mm): the fit uses the 4 highest usable rows and records why."""
+    from scripts.fit import deep_verdict
+    L, K, b, D = 0.03, 1.7e-3, 0.010, 0.001
+    Z = np.arange(0.0055, 0.0225, 0.001)
+    j = kinematic.max_current(Z * K / L ** 2)[0]
+    deep = {"Z": Z, "Jmax": j * 8e-4, "jmax_over_Q_se": np.full(Z.size, 0.005),
+            "row_frames": np.ones(Z.size), "Xmax": np.full(Z.size, -0.01)}
+    v = deep_verdict(deep, 8e-4, L, b, D)
+    assert v["rows_used"] == 4 and v["z_min"] == pytest.approx(Z[-4])
+    assert "lowered from 20.0 mm" in v["z_min_rule"] and "near field" in v["z_min_rule"]
+    assert v["K"] == pytest.approx(K, rel=1e-3)     # exact rows: the fit itself is exact
