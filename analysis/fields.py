@@ -4,6 +4,8 @@ theory of the flow. Arrays are indexed (Z, X) as on ``Grid``.
 """
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 from scipy.integrate import cumulative_trapezoid
 from scipy.interpolate import RegularGridInterpolator
@@ -37,7 +39,9 @@ def horizontal_current(X, W, x_wall):
     X = np.asarray(X)
     dx = X[1] - X[0]
     Wz = np.where(np.isfinite(W), W, np.nan)
-    wbar = np.nanmean(Wz, axis=1, keepdims=True)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)   # a row without data stays NaN
+        wbar = np.nanmean(Wz, axis=1, keepdims=True)
     f = np.nan_to_num(wbar - Wz)
     # cell-centred values: J at the centres by the midpoint rule from the wall inwards
     rev = np.cumsum(f[:, ::-1], axis=1)[:, ::-1] * dx - 0.5 * f * dx
