@@ -15,7 +15,6 @@ committed values that the reports use for every case of the same material.
 from __future__ import annotations
 
 import argparse
-import json
 import math
 from pathlib import Path
 

@@ -10,9 +10,7 @@ the layer depth with the free surface.
 from __future__ import annotations
 
 import html
-import json
 import math
-import os
 import shutil
 import sys
 from pathlib import Path

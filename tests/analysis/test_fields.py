@@ -4,7 +4,6 @@ import math
 
 import numpy as np
 import pytest
-from scipy.special import erf
 
 from analysis import fields as fl
 from analysis.grid import Accumulator, Grid

@@ -6,7 +6,6 @@ import pytest
 from scipy.integrate import quad
 
 from model import avalanche as av
-from model import kinematic
 
 
 def test_profile_integrals_exact():
