@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import subprocess
 import sys
 import time
@@ -371,7 +370,7 @@ class SiloCoarseGraining:
 
     def _windows(self, F):
         c0, L, D = self.c0, self.L, self.D
-        X, Z = self.deep_grid.x, self.deep_grid.z
+        Z = self.deep_grid.z
         surf = []
         for wi, acc in enumerate(self.wins):
             if not self.win_frames[wi]:
@@ -408,6 +407,17 @@ N_BLOCKS = 12
 N_BOOTSTRAP = 300
 
 
+def row_discharge_and_current(W, X, span, side):
+    """Per row of a vertical-velocity (or solid-flux) field W (nz, nx): the discharge
+    -span <W> (half of it for a bottom orifice, (2.5); NaN unless the row is complete),
+    the current (4.2) on the half silo and its maximum and location."""
+    nh = len(X) if side else int((X <= 0).sum())
+    q_row = -(1.0 if side else 0.5) * span * np.mean(W, axis=1)
+    J = fl.horizontal_current(X[:nh], W[:, :nh], 0.0)
+    jmax, xmax = fl.current_maximum(X[:nh], J)
+    return q_row, J, jmax, xmax
+
+
 def _row_flux_current(acc, grid, c0, side):
     """Solid-flux Q_row and J_max per row of an accumulator, without the full field set
     (the bootstrap calls it N_BOOTSTRAP times)."""
@@ -416,15 +426,7 @@ def _row_flux_current(acc, grid, c0, side):
         frames = acc.frames.reshape(grid.shape)
         wf = acc.sums["vol_w"].reshape(grid.shape) / (cellv * frames) / c0
         wf = np.where(acc.sums["count"].reshape(grid.shape) >= 3, wf, np.nan)
-    X = grid.x
-    span = grid.x_edges[-1] - grid.x_edges[0]
-    nh = len(X) if side else int((X <= 0).sum())
-    q_row = -(1.0 if side else 0.5) * span * np.mean(wf, axis=1)
-    import warnings
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)   # rows without data: NaN
-        J = fl.horizontal_current(X[:nh], wf[:, :nh], 0.0)
-        jmax, _ = fl.current_maximum(X[:nh], J)
+    q_row, _, jmax, _ = row_discharge_and_current(wf, grid.x, grid.x_edges[-1] - grid.x_edges[0], side)
     return q_row, np.where(np.isfinite(q_row), jmax, np.nan)
 
 
@@ -463,7 +465,6 @@ def deep_fields(F, grid, c0, side, b) -> dict:
     orifice, (2.5))."""
     X, Z = grid.x, grid.z
     span = grid.x_edges[-1] - grid.x_edges[0]
-    half = 1.0 if side else 0.5
     flux = {"U": F["phi"] * F["U"] / c0, "W": F["phi"] * F["W"] / c0}
     full = np.isfinite(F["W"]).all(axis=1) & (Z > 0.5 * b)
     rows = np.flatnonzero(full)
@@ -475,10 +476,9 @@ def deep_fields(F, grid, c0, side, b) -> dict:
     nh = len(Xh)
     out = {"Xhalf": Xh}
     for tag, V in (("", flux), ("_velocity", {"U": F["U"], "W": F["W"]})):
-        q_row = np.where(full, -half * span * np.nanmean(np.where(full[:, None], V["W"], 0.0), axis=1), np.nan)
+        q_row, J, jmax, xmax = row_discharge_and_current(V["W"], X, span, side)
+        q_row = np.where(full, q_row, np.nan)
         Q = float(np.mean(q_row[pick]))
-        J = fl.horizontal_current(Xh, V["W"][:, :nh], 0.0)
-        jmax, xmax = fl.current_maximum(Xh, J)
         psi, _, _ = fl.streamfunction(Xh, Z, V["U"][:, :nh], V["W"][:, :nh], Q)
         out.update({f"J{tag}": J, f"Jmax{tag}": jmax, f"Xmax{tag}": xmax, f"psi{tag}": psi,
                     f"Q_row{tag}": q_row, f"Q{tag}": Q})
