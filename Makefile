@@ -7,6 +7,7 @@ CASE   ?= demo
 NP     ?= 2
 PYTHON ?= python3
 VENV   ?= .venv
+RUNS   ?= runs
 PY     := $(VENV)/bin/python
 
 CASES    := $(basename $(notdir $(wildcard dem_cases/cases/*.toml)))
@@ -16,7 +17,7 @@ ANALYSIS_SRC := $(wildcard analysis/*.py)
 RENDER_SRC   := dem_cases/case.py dem_cases/render.py dem_cases/template/in.silo.tmpl
 CALIBRATIONS := $(wildcard dem_cases/calibration/*.json)
 
-.PHONY: help deps liggghts venv demo run render estimate publish reference coarse-grain fit report campaign calibrate test bench figures clean-case
+.PHONY: help deps liggghts venv demo run render estimate publish reference coarse-grain fit report campaign calibrate test test-slurm bench figures clean-case
 .SECONDARY:
 .DELETE_ON_ERROR:
 
@@ -29,6 +30,7 @@ help:  ## list the targets
 	@echo "make campaign             every campaign case and reports/campaign/ (or make -j2 campaign NP=1)"
 	@echo "make publish CASE=name    copy a finished run's compact outputs to reference/<case>"
 	@echo "make reference            the reference campaign report from reference/ alone"
+	@echo "make test-slurm           the Slurm array path against a real single-node Slurm (~3 min)"
 	@echo "make bench                benchmarks (speed-ups and throughputs measured in one run)"
 	@echo "make figures              model figures (paper figures 2 and 4) in reports/model/"
 	@echo "make calibrate            mu(I) calibration of the material (writes dem_cases/calibration/glass.json)"
@@ -61,38 +63,38 @@ liggghts:
 deps: venv liggghts
 
 # ---------------------------------------------------------------------- stages
-runs/%/in.silo: dem_cases/cases/%.toml $(RENDER_SRC) | $(VENV)/.installed
-	$(VENV)/bin/silo-render $< runs/$*
+$(RUNS)/%/in.silo: dem_cases/cases/%.toml $(RENDER_SRC) | $(VENV)/.installed
+	$(VENV)/bin/silo-render $< $(RUNS)/$*
 
-runs/%/dumps.done: runs/%/in.silo dem_cases/run.py | liggghts
-	$(VENV)/bin/silo-run runs/$* --np $(NP)
+$(RUNS)/%/dumps.done: $(RUNS)/%/in.silo dem_cases/run.py | liggghts
+	$(VENV)/bin/silo-run $(RUNS)/$* --np $(NP)
 
-runs/%/fields.h5: runs/%/dumps.done $(ANALYSIS_SRC)
-	$(VENV)/bin/silo-coarse-grain --case runs/$*/case.json --dumps 'runs/$*/dumps/dump.*.bin' \
-	    --outflow runs/$*/outflow.txt -o $@
+$(RUNS)/%/fields.h5: $(RUNS)/%/dumps.done $(ANALYSIS_SRC)
+	$(VENV)/bin/silo-coarse-grain --case $(RUNS)/$*/case.json --dumps '$(RUNS)/$*/dumps/dump.*.bin' \
+	    --outflow $(RUNS)/$*/outflow.txt -o $@
 
-runs/%/fit.json: runs/%/fields.h5 scripts/fit.py $(MODEL_SRC) $(CALIBRATIONS)
-	$(VENV)/bin/silo-fit runs/$*
+$(RUNS)/%/fit.json: $(RUNS)/%/fields.h5 scripts/fit.py $(MODEL_SRC) $(CALIBRATIONS)
+	$(VENV)/bin/silo-fit $(RUNS)/$*
 
-runs/%/report/index.html: runs/%/fit.json scripts/report.py
-	$(VENV)/bin/silo-report runs/$*
+$(RUNS)/%/report/index.html: $(RUNS)/%/fit.json scripts/report.py
+	$(VENV)/bin/silo-report $(RUNS)/$*
 
 estimate: | $(VENV)/.installed
 	@$(VENV)/bin/silo-estimate dem_cases/cases/$(CASE).toml --np $(NP)
 
-render:       runs/$(CASE)/in.silo
-run:          runs/$(CASE)/dumps.done
-coarse-grain: runs/$(CASE)/fields.h5
-fit:          runs/$(CASE)/fit.json
-report:       runs/$(CASE)/report/index.html
+render:       $(RUNS)/$(CASE)/in.silo
+run:          $(RUNS)/$(CASE)/dumps.done
+coarse-grain: $(RUNS)/$(CASE)/fields.h5
+fit:          $(RUNS)/$(CASE)/fit.json
+report:       $(RUNS)/$(CASE)/report/index.html
 
 demo: deps
 	@$(MAKE) --no-print-directory report CASE=demo
-	@echo "report: runs/demo/report/index.html"
+	@echo "report: $(RUNS)/demo/report/index.html"
 
 # -------------------------------------------------------------------- campaign
-reports/campaign/index.html: $(foreach c,$(CAMPAIGN),runs/$(c)/fit.json) scripts/campaign.py
-	$(PY) scripts/campaign.py $(foreach c,$(CAMPAIGN),runs/$(c)) -o reports/campaign
+reports/campaign/index.html: $(foreach c,$(CAMPAIGN),$(RUNS)/$(c)/fit.json) scripts/campaign.py
+	$(PY) scripts/campaign.py $(foreach c,$(CAMPAIGN),$(RUNS)/$(c)) -o reports/campaign
 
 # with -jN give each run 1 rank (make -j2 campaign NP=1): N runs then share the cores
 campaign: deps
@@ -103,7 +105,7 @@ campaign: deps
 REFERENCE := $(sort $(dir $(wildcard reference/*/fit.json)))
 
 publish: | $(VENV)/.installed  ## copy a finished run's compact outputs to reference/<case>
-	$(PY) scripts/reference.py runs/$(CASE)
+	$(PY) scripts/reference.py $(RUNS)/$(CASE)
 
 # the reference campaign's report from the committed compact outputs alone (no DEM)
 reference: | $(VENV)/.installed
@@ -118,7 +120,18 @@ calibrate: deps
 
 # ------------------------------------------------------------------ checks
 test: deps
-	$(PY) -m pytest -q -rs
+	$(PY) -m pytest -q -rs -m "not slurm"
+
+# the Slurm path against a real single-node Slurm started by the test (about 3 min; root)
+test-slurm: deps
+	@command -v slurmctld >/dev/null 2>&1 && command -v munged >/dev/null 2>&1 || { \
+	  if [ "$$(id -u)" = 0 ]; then \
+	    echo "installing the Debian packages slurm-wlm and munge"; \
+	    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq slurm-wlm munge >/dev/null; \
+	  else \
+	    echo "error: slurm-wlm and munge are missing: sudo apt-get install slurm-wlm munge" >&2; exit 1; \
+	  fi; }
+	$(PY) -m pytest -q -rs -m slurm tests/slurm
 
 bench: deps
 	$(PY) scripts/bench.py
@@ -127,4 +140,4 @@ figures: venv
 	$(PY) scripts/model_figures.py reports/model
 
 clean-case:  ## remove one case's run directory: make clean-case CASE=name
-	rm -rf runs/$(CASE)
+	rm -rf $(RUNS)/$(CASE)

@@ -377,7 +377,7 @@ def derive(p: dict) -> dict:
     dump_every = thermo_every * max(int(round(num["dump_interval"] / (thermo_every * dt))), 1)
     restart_every = dump_every * max(int(round(num["restart_interval"] / num["dump_interval"])), 1)
     drain_steps = dump_every * max(int(math.ceil(duration / (dump_every * dt))), 1)
-    return {
+    d = {
         "rayleigh_time": t_r,
         "timestep": dt,
         "size_classes": [{"diameter": d, "mass_fraction": w} for d, w in classes],
@@ -401,6 +401,11 @@ def derive(p: dict) -> dict:
             1 + (h_end + g["orifice_height"]) / fill_depth))),
         "dump_columns": list(DUMP_COLUMNS + (STRESS_COLUMNS if p["output"]["stresses"] else ())),
     }
+    # binary dumps: 8 bytes per column per grain, the grain count falling linearly with H
+    n_mean = n_est * 0.5 * (1 + (h_end + g["orifice_height"]) / fill_depth)
+    d["dump_frames"] = drain_steps // dump_every
+    d["dump_bytes_estimate"] = int(d["dump_frames"] * n_mean * 8 * len(d["dump_columns"]))
+    return d
 
 
 def speedup(np_: int) -> float:
@@ -417,7 +422,8 @@ def cost_estimate(derived: dict, np_: int) -> dict:
     ps = derived["particle_steps_estimate"]
     wall = ps / (THROUGHPUT_PER_RANK * speedup(np_))
     return {"grains": derived["grain_count_estimate"], "drain_steps": derived["drain_steps"],
-            "particle_steps": ps, "np": np_, "wall_time_s": wall, "core_hours": wall * np_ / 3600}
+            "particle_steps": ps, "np": np_, "wall_time_s": wall, "core_hours": wall * np_ / 3600,
+            "dump_frames": derived["dump_frames"], "dump_bytes": derived["dump_bytes_estimate"]}
 
 
 def cost_line(name: str, derived: dict, np_: int) -> str:
@@ -425,7 +431,15 @@ def cost_line(name: str, derived: dict, np_: int) -> str:
     h, m = divmod(int(c["wall_time_s"] // 60), 60)
     return (f"[estimate] {name}: ~{c['grains']:,} grains, {c['drain_steps']:,} drain steps, "
             f"{c['particle_steps']:.2e} particle-steps; expected wall time {h:d} h {m:02d} min "
-            f"on {np_} rank(s) ({c['core_hours']:.2f} core-hours)")
+            f"on {np_} rank(s) ({c['core_hours']:.2f} core-hours); {c['dump_frames']:,} dumps, "
+            f"{_size(c['dump_bytes'])}")
+
+
+def _size(n: float) -> str:
+    for unit in ("B", "kB", "MB", "GB", "TB"):
+        if n < 1000 or unit == "TB":
+            return f"{n:.0f} {unit}" if unit == "B" else f"{n:.1f} {unit}"
+        n /= 1000
 
 
 def main(argv=None):

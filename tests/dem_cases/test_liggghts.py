@@ -215,3 +215,14 @@ def test_bottom_orifice_variant(tmp_path):
                        quiet=True, outflow=d / "outflow.txt")
     # velocities and meter measure the same discharge (<= 20 %, as PTV and scale in the paper)
     assert 0.8 < res["attrs"]["Q_ratio"] < 1.2
+
+
+def test_dump_estimate_matches_the_written_dumps(tiny_run):
+    # the estimate (frames x mean grains x columns x 8 bytes) against the bytes written:
+    # the grain count is estimated from the bulk solid fraction and assumed to fall
+    # linearly with H, both good to about 10 % in a silo this small, so 25 % is allowed
+    derived = json.loads((tiny_run / "case.json").read_text())["derived"]
+    written = sum(p.stat().st_size for p in (tiny_run / "dumps").glob("dump.*.bin"))
+    assert abs(written / derived["dump_bytes_estimate"] - 1) < 0.25
+    frames = len(list((tiny_run / "dumps").glob("dump.*.bin")))
+    assert abs(frames - derived["dump_frames"]) <= 1
