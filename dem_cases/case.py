@@ -20,6 +20,7 @@ import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from model.calibrate import default_z_min
 from model.scales import G
 # Settled solid fraction used only to *estimate* grain counts before a run; the run
 # measures the real one.
@@ -298,6 +299,7 @@ def surface_height_from_count(atoms, grain_volume, span, gap, c0, zfloor):
 
 
 GRAINS_MAX = 10_000_000
+DEEP_TOP_BELOW_SURFACE = 0.6   # in L: see derive()
 DUMP_STEPS_MIN = 100
 
 
@@ -401,6 +403,17 @@ def derive(p: dict) -> dict:
             1 + (h_end + g["orifice_height"]) / fill_depth))),
         "dump_columns": list(DUMP_COLUMNS + (STRESS_COLUMNS if p["output"]["stresses"] else ())),
     }
+    # the deep rows the fit can use: a row enters when it lies below the avalanching layer
+    # in at least a quarter of the steady frames (model.calibrate), and in the runs of this
+    # harness (L = 30-45 D, surface angle 22-27 deg) the deep region ends about 0.6 L below
+    # the mean surface height (the tilted surface's low end near the orifice wall plus the
+    # layer). So the highest usable row sits about 0.6 L below the height reached a quarter
+    # into the steady window.
+    h_open = g["fill_height"] - dr["transient_widths"] * L
+    h_quarter = h_open - 0.25 * (h_open - h_end)
+    d["deep_rows_top_estimate"] = h_quarter - DEEP_TOP_BELOW_SURFACE * L
+    d["z_min_default"] = default_z_min(b, D)
+    d["deep_rows_top_needed"] = d["z_min_default"] + 4 * D
     # binary dumps: 8 bytes per column per grain, the grain count falling linearly with H
     n_mean = n_est * 0.5 * (1 + (h_end + g["orifice_height"]) / fill_depth)
     d["dump_frames"] = drain_steps // dump_every
@@ -416,6 +429,18 @@ def speedup(np_: int) -> float:
     return EFFICIENCY_MANY_RANKS * np_
 
 
+def deep_rows_warning(derived: dict) -> str | None:
+    """A warning when the steady window's deep region will not reach clear of the orifice's
+    near field: fewer than 4 rows of cell D above the fit's z_min."""
+    top, need = derived.get("deep_rows_top_estimate"), derived.get("deep_rows_top_needed")
+    if top is None or need is None or top >= need:   # None: rendered before this estimate
+        return None
+    return (f"warning: the deep rows seen in a quarter of the steady window reach about "
+            f"Z = {top * 1e3:.0f} mm, below z_min + 4 D = {need * 1e3:.0f} mm: the fit "
+            f"will fall back to rows in the orifice's near field; fill higher or stop the "
+            f"drain higher (drain.final_height)")
+
+
 def cost_estimate(derived: dict, np_: int) -> dict:
     """Expected cost of a case from its derived values: particle-steps over the measured
     throughput of this project's machines (THROUGHPUT_PER_RANK, SPEEDUP_TWO_RANKS)."""
@@ -423,7 +448,7 @@ def cost_estimate(derived: dict, np_: int) -> dict:
     wall = ps / (THROUGHPUT_PER_RANK * speedup(np_))
     return {"grains": derived["grain_count_estimate"], "drain_steps": derived["drain_steps"],
             "particle_steps": ps, "np": np_, "wall_time_s": wall, "core_hours": wall * np_ / 3600,
-            "dump_frames": derived["dump_frames"], "dump_bytes": derived["dump_bytes_estimate"]}
+            "dump_frames": derived.get("dump_frames", 0), "dump_bytes": derived.get("dump_bytes_estimate", 0)}
 
 
 def cost_line(name: str, derived: dict, np_: int) -> str:
@@ -457,6 +482,9 @@ def main(argv=None):
         except CaseError as exc:
             sys.exit(f"error: {exc}")
         print(cost_line(case.name, case.derived, a.np))
+        warning = deep_rows_warning(case.derived)
+        if warning:
+            print(f"[estimate] {case.name}: {warning}")
 
 
 if __name__ == "__main__":

@@ -452,8 +452,11 @@ class Runner:
             os.utime(self.dir / "dumps.done")
             self.say(f"{self.dir.name}: already complete for this deck (dumps.done)")
             return
-        from .case import cost_line
+        from .case import cost_line, deep_rows_warning
         self.say(cost_line(self.dir.name, self.derived, self.np))
+        warning = deep_rows_warning(self.derived)
+        if warning:
+            self.say(f"[estimate] {warning}")
         fill = self.fill()
         self.drain(fill)
 

@@ -36,3 +36,16 @@ def test_reference_case_is_complete_and_consistent(case):
         assert not str(f.attrs["harness_version"]).endswith("-dirty")
     # the committed run is not a partial one: the meter's outflow was steady
     assert json.loads((case / "run.json").read_text())["outflow_linearity_R2"] > 0.99
+
+
+@pytest.mark.parametrize("case", CASES, ids=[c.name for c in CASES])
+def test_planned_deep_rows_match_the_measured_ones(case):
+    # the estimate of the highest usable deep row (dem_cases.case.derive, read off the
+    # first runs) against what each committed run measured: the top of the rows seen in a
+    # quarter of the steady frames. The rule is a planning aid; 0.15 L (a quarter of its
+    # 0.6 L offset) is the accuracy it is meant to have.
+    from dem_cases.case import load_case
+    fit = json.loads((case / "fit.json").read_text())
+    derived = load_case(ROOT / "dem_cases" / "cases" / f"{case.name}.toml").derived
+    measured = max(fit["Z_data"])   # the rows used: above z_min, seen often enough
+    assert abs(derived["deep_rows_top_estimate"] - measured) < 0.15 * fit["L"]
