@@ -23,6 +23,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from scipy.optimize import curve_fit  # noqa: E402
 
+from scripts import ladder  # noqa: E402
 from scripts.silo_io import atomic_json, load_json_output, replace_dir, save_figure  # noqa: E402
 
 from model import kinematic  # noqa: E402
@@ -40,6 +41,202 @@ PAPER_TABLE1 = [
     (13, 7, 0.76, 6, 3.9, 360, 0.16, 0.13), (14, 7, 0.76, 8, 5.5, 480, 0.21, 0.14),
     (15, 7, 0.76, 10, 8.9, 840, 0.37, 0.16),
 ]
+
+
+# ------------------------------------------------------------------ verdicts
+def _fmt(v, se, scale=1.0, digits=3):
+    if v is None or not math.isfinite(v):
+        return "-"
+    s = f"{v * scale:.{digits}f}"
+    return s + (f" +- {se * scale:.{digits}f}" if se is not None and math.isfinite(se) else "")
+
+
+def verdicts(run_dirs, fits, tmp):
+    """The size ladder, the K-B-D question and the side-wall control, each where the runs
+    allow it: figures, HTML paragraphs and the numbers for summary.json."""
+    params = [ladder.case_params(d) if (Path(d) / "case.json").is_file() else None for d in run_dirs]
+    figs, parts, out = [], [], {}
+    LD = np.array([f["L"] / f["D"] for f in fits])
+    BD = np.array([f["B"] / f["D"] for f in fits])
+    swf = np.array([p["contact"]["side_wall_friction"] if p else np.nan for p in params])
+    side = np.array([f["geometry"] == "side" for f in fits])
+    K = {"origin": np.array([f["K"] for f in fits]),
+         "virtual origin": np.array([f.get("K_virtual_origin", np.nan) for f in fits])}
+    Kse = {"origin": np.array([f["K_stderr"] for f in fits]),
+           "virtual origin": np.array([f.get("K_virtual_origin_stderr", np.nan) for f in fits])}
+    near = np.array([str(f.get("z_min_rule", "default")).startswith("lowered") for f in fits])
+    B = np.array([f["B"] for f in fits])
+    D = np.array([f["D"] for f in fits])
+    usable = side & ~near & np.isfinite(K["origin"])
+
+    # 1. size ladder: one B/D, default side walls, two widths or more
+    groups = {}
+    for i in np.flatnonzero(usable & (swf == 0.5)):
+        groups.setdefault(round(BD[i], 2), []).append(i)
+    ladder_sel = max(groups.values(), key=lambda g: len(set(np.round(LD[g])))) if groups else []
+    if len(set(np.round(LD[ladder_sel]))) >= 2:
+        sel = np.array(sorted(ladder_sel, key=lambda i: LD[i]))
+        res = {"cases": [fits[i]["case"] for i in sel], "B_over_D": float(BD[sel[0]]),
+               "L_over_D": LD[sel].tolist()}
+        fig, ax = plt.subplots(figsize=(5, 3.6))
+        xx = np.linspace(LD[sel].min() * 0.8, 130, 100)
+        for (name, k), st in zip(K.items(), ("ko", "gs")):
+            lam, lam_se = k[sel] / B[sel], Kse[name][sel] / B[sel]
+            ok = np.isfinite(lam) & np.isfinite(lam_se) & (lam_se > 0)
+            res[name] = {"lambda": lam.tolist(), "lambda_stderr": lam_se.tolist()}
+            ax.errorbar(LD[sel][ok] + (0.6 if st == "gs" else 0), lam[ok], yerr=lam_se[ok], fmt=st,
+                        ms=4, capsize=2, label=f"DEM, K {name}")
+            if len(set(np.round(LD[sel][ok]))) >= 2:
+                ex = ladder.lambda_extrapolation(LD[sel][ok], lam[ok], lam_se[ok])
+                res[name]["extrapolation"] = ex
+                ax.plot(xx, ex["lambda_inf"] + ex["a"] / xx, st[0] + "-", lw=0.8,
+                        label=f"{ex['lambda_inf']:.3f} + {ex['a']:.2f} D/L")
+                within = [float(x) for x, l_, s_ in zip(LD[sel][ok], lam[ok], lam_se[ok])
+                          if abs(l_ - PAPER_LAMBDA) <= 2 * s_]
+                res[name]["L_over_D_within_paper_2se"] = within
+        ax.axhline(PAPER_LAMBDA, color="b", ls="--", lw=0.8, label="paper, 0.26 (L/D = 79-120)")
+        ax.axvspan(79, 120, color="b", alpha=0.07)
+        ax.set_xlabel("L / D")
+        ax.set_ylabel(r"$\lambda = K/B$")
+        ax.set_title(f"Size ladder at B/D = {BD[sel[0]]:.1f}")
+        ax.legend(fontsize=6)
+        save_figure(fig, tmp / "ladder.png")
+        figs.append(("ladder.png", "lambda = K/B against L/D at one B/D with default side walls: K "
+                     "through the origin (as in the paper) and with a virtual origin, each extrapolated "
+                     "as lambda_inf + a D/L; the band is the paper's L/D range."))
+        txt = []
+        for name in K:
+            ex = res[name].get("extrapolation")
+            if ex:
+                dev = (ex["lambda_inf"] - PAPER_LAMBDA) / ex["lambda_inf_stderr"]
+                txt.append(f"K {name}: lambda_inf = {_fmt(ex['lambda_inf'], ex['lambda_inf_stderr'])} "
+                           f"({dev:+.1f} standard errors from the paper's 0.26; chi^2/dof "
+                           f"{ex['chi2_dof']:.1f}); runs within 2 standard errors of 0.26 at L/D = "
+                           f"{', '.join(f'{x:.0f}' for x in res[name]['L_over_D_within_paper_2se']) or 'none'}")
+        parts.append("<h2>Size ladder</h2><p>" + html.escape(
+            f"Runs {', '.join(res['cases'])} (B/D = {res['B_over_D']:.1f}). ") +
+            "<br>".join(html.escape(t) for t in txt) + "</p>")
+        out["size_ladder"] = res
+        # model-vs-DEM errors along the ladder
+        keys = sorted({k for i in sel for k in (fits[i].get("nrms") or {})})
+        if keys:
+            fig, ax = plt.subplots(figsize=(5, 3.6))
+            for k in keys:
+                v = np.array([(fits[i].get("nrms") or {}).get(k, np.nan) for i in sel], float)
+                ax.plot(LD[sel], v, "o-", ms=4, label=f"NRMS {k}")
+            ax.set_xlabel("L / D")
+            ax.set_ylabel("normalised RMS error, model vs DEM")
+            ax.set_yscale("log")
+            ax.set_title("Model against DEM along the ladder")
+            ax.legend(fontsize=6)
+            save_figure(fig, tmp / "nrms_vs_LD.png")
+            figs.append(("nrms_vs_LD.png", "Normalised RMS differences between the model (fitted K, "
+                         "calibrated rheology) and the DEM fields of each ladder run, against L/D: J "
+                         "and W of the deep flow, q and k of the avalanching layer."))
+            out["size_ladder"]["nrms"] = {k: [(fits[i].get("nrms") or {}).get(k) for i in sel] for k in keys}
+
+    # 2. K against B and D at one L/D: the paper's question (section 4.1)
+    groups = {}
+    for i in np.flatnonzero(usable & (swf == 0.5)):
+        groups.setdefault(round(LD[i]), []).append(i)
+    kbd = None
+    for ld, g in sorted(groups.items(), key=lambda kv: -len(kv[1])):
+        if len(set(B[g])) >= 2 and len(set(D[g])) >= 2 and len(g) >= 3:
+            kbd = (ld, np.array(g))
+            break
+    if kbd:
+        ld, g = kbd
+        res = {"L_over_D": ld, "cases": [fits[i]["case"] for i in g]}
+        for name in K:
+            ok = np.isfinite(K[name][g]) & np.isfinite(Kse[name][g])
+            if ok.sum() >= 3:
+                res[name] = ladder.scaling_models(B[g][ok], D[g][ok], K[name][g][ok], Kse[name][g][ok])
+        out["K_B_D"] = res
+        fig, axes = plt.subplots(1, 2, figsize=(8, 3.4))
+        for name, st in zip(K, ("ko", "gs")):
+            axes[0].errorbar(BD[g], K[name][g] / B[g], yerr=Kse[name][g] / B[g], fmt=st, ms=4,
+                             capsize=2, label=f"K {name}")
+            axes[1].errorbar(BD[g], K[name][g] / D[g], yerr=Kse[name][g] / D[g], fmt=st, ms=4,
+                             capsize=2, label=f"K {name}")
+        for i in g:
+            axes[1].annotate(f"D = {D[i] * 1e3:.2f} mm", (BD[i], K["origin"][i] / D[i]), fontsize=6,
+                             xytext=(3, -9), textcoords="offset points")
+        axes[0].set_xlabel("B / D")
+        axes[0].set_ylabel("K / B (constant if K scales with B)")
+        axes[1].set_xlabel("B / D")
+        axes[1].set_ylabel("K / D (a function of B/D if K = D f(B/D))")
+        axes[0].axhline(PAPER_LAMBDA, color="b", ls="--", lw=0.8)
+        axes[0].legend(fontsize=7)
+        fig.suptitle(f"Does K scale with B or with D? (L/D = {ld})", fontsize=9)
+        save_figure(fig, tmp / "K_B_D.png")
+        figs.append(("K_B_D.png", "K/B and K/D against B/D for the runs at one L/D: K = lambda B "
+                     "makes the left panel flat; K = kappa D makes the right one flat; runs at one B "
+                     "and two D separate the two."))
+        rows = []
+        for name in K:
+            mods = res.get(name, {}).get("models", {})
+            for m, v in mods.items():
+                ps = ", ".join(f"{p} = {_fmt(v['params'][p], v['stderr'][p], 1e3 if p in ('K0', ) else 1.0)}"
+                               + (" mm" if p == "K0" else "") for p in v["params"])
+                rows.append(f"<tr><td>{html.escape(name)}</td><td>{html.escape(m)}</td><td>{html.escape(ps)}</td>"
+                            f"<td>{v['chi2_dof']:.2f}</td><td>{res[name]['delta_aic'][m]:.1f}</td></tr>")
+        pref = "; ".join(f"K {name}: {res[name]['preferred']}" for name in K if res.get(name))
+        parts.append(f"<h2>K against B and D (L/D = {ld})</h2><p>{html.escape('Runs ' + ', '.join(res['cases']) + '. Preferred (lowest Akaike criterion): ' + pref + '.')}</p>"
+                     "<table><tr><th>K</th><th>model</th><th>parameters</th><th>chi^2/dof</th><th>delta AIC</th></tr>"
+                     + "\n".join(rows) + "</table>")
+
+    # 3. side-wall control: pairs differing only in contact.side_wall_friction
+    pairs = []
+    for i in range(len(fits)):
+        for j in range(i + 1, len(fits)):
+            if params[i] and params[j] and ladder.differing_parameters(params[i], params[j]) == ["contact.side_wall_friction"]:
+                pairs.append((i, j) if swf[i] > swf[j] else (j, i))
+    if pairs:
+        res = []
+        fig, axes = plt.subplots(1, 2, figsize=(8, 3.4))
+        for i, j in pairs:
+            row = {}
+            for k, lab in ((i, "rough"), (j, "smooth")):
+                f = fits[k]
+                wl = ladder.wall_layer(Path(run_dirs[k]) / "fields.h5", f["z_min"])
+                row[lab] = {"case": f["case"], "side_wall_friction": float(swf[k]), "K": f["K"],
+                            "K_stderr": f["K_stderr"], "Xmax_mean": float(np.mean(f["Xmax_data"])),
+                            "wall_layer": wl}
+                st = "o-" if lab == "rough" else "s--"
+                axes[0].plot(np.array(f["Z_data"]) * 1e3, f["Xmax_data"], st, ms=3,
+                             label=f"{f['case']} (side walls mu = {swf[k]:g})")
+                import h5py
+                with h5py.File(Path(run_dirs[k]) / "fields.h5") as h:
+                    Z, X, W = h["deep/Z"][:], h["deep/X"][:], h["deep/W"][:]
+                zi = int(np.argmin(np.abs(Z - np.median(f["Z_data"]))))
+                axes[1].plot(X * 1e3, -W[zi] * 1e3, st, ms=3, label=f"mu = {swf[k]:g}, Z = {Z[zi] * 1e3:.0f} mm")
+            res.append(row)
+        axes[0].set_xlabel("Z (mm)")
+        axes[0].set_ylabel("X_max / L")
+        axes[0].legend(fontsize=6)
+        axes[0].set_title("Location of the maximum current")
+        axes[1].set_xlabel("X (mm; orifice wall at 0)")
+        axes[1].set_ylabel("downward speed -W (mm/s)")
+        axes[1].legend(fontsize=6)
+        axes[1].set_title("Speed across the silo")
+        save_figure(fig, tmp / "side_walls.png")
+        figs.append(("side_walls.png", "Side-wall control: X_max(Z) and the speed profile across the "
+                     "silo with rough (mu = 0.5) and frictionless side walls and floor."))
+        out["side_wall_control"] = res
+        txt = []
+        for r in res:
+            a, b = r["rough"], r["smooth"]
+            wa, wb = a["wall_layer"], b["wall_layer"]
+            txt.append(f"{a['case']} (mu = {a['side_wall_friction']:g}) against {b['case']} (mu = 0): "
+                       f"K = {_fmt(a['K'], a['K_stderr'], 1e3)} against {_fmt(b['K'], b['K_stderr'], 1e3)} mm; "
+                       f"mean X_max/L {a['Xmax_mean']:.3f} against {b['Xmax_mean']:.3f}; speed peak "
+                       f"{_fmt(wa.get('peak_distance', np.nan), wa.get('peak_distance_stderr'), 1e3, 1)} against "
+                       f"{_fmt(wb.get('peak_distance', np.nan), wb.get('peak_distance_stderr'), 1e3, 1)} mm from "
+                       f"the orifice wall (half a cell is the resolution), wall speed over peak speed "
+                       f"{_fmt(wa.get('wall_over_peak_speed', np.nan), wa.get('wall_over_peak_speed_stderr'), 1, 2)} "
+                       f"against {_fmt(wb.get('wall_over_peak_speed', np.nan), wb.get('wall_over_peak_speed_stderr'), 1, 2)}")
+        parts.append("<h2>Side-wall control</h2><p>" + "<br>".join(html.escape(t) for t in txt) + "</p>")
+    return figs, parts, out
 
 
 def beverloo(b_minus, C, k, D):
@@ -179,6 +376,9 @@ def main(argv=None):
                      "k fitted: a Beverloo-type law for the side orifice. At one opening the discharge "
                      "per unit gap still grows with the gap B (wall friction), which this law does not "
                      "carry."))
+    vfigs, vparts, vout = verdicts(a.runs, fits, tmp)
+    figs += vfigs
+    summary.update(vout)
     # table
     rows = []
     for f in fits:
@@ -213,6 +413,7 @@ img{{max-width:100%}}</style></head><body>
   f"lambda = {affine['lambda']:.3f} +- {affine['lambda_stderr']:.3f} (chi^2/dof {affine['chi2_dof']:.1f}).")
  if affine else "K = K0 + lambda B needs runs at two gaps or more."}
 Numbers in <a href="summary.json">summary.json</a>.</p>
+{"".join(vparts)}
 {body}
 <h2>Runs in the form of Table 1 (DEM above, the paper's experiments below)</h2>
 <table><tr>{th}</tr>

@@ -1,0 +1,113 @@
+"""The campaign's verdict numerics (scripts/ladder.py) and sections (scripts/campaign.py)
+against synthetic runs whose answers are known by construction."""
+import json
+
+import h5py
+import numpy as np
+import pytest
+
+from scripts import campaign, ladder
+
+
+def test_weighted_fit_recovers_a_line_and_its_errors(rng):
+    # y = 2 + 3 x with Gaussian errors of known size: over many seeds the quoted standard
+    # error of the slope must match the scatter of the fitted slopes (within 10 %: 400
+    # seeds give the scatter to about 4 %), and chi^2/dof must average 1
+    x = np.linspace(0, 1, 8)
+    se = np.full_like(x, 0.1)
+    slopes, quoted, chi = [], [], []
+    for _ in range(400):
+        y = 2 + 3 * x + rng.normal(0, 0.1, x.size)
+        f = ladder.weighted_linear_fit(np.column_stack([np.ones_like(x), x]), y, se)
+        slopes.append(f["p"][1])
+        chi.append(f["chi2_dof"])
+        # the unscaled error (chi^2/dof scaling only inflates): sqrt(1 / sum w (x - xbar)^2)
+        quoted.append(0.1 / np.sqrt(np.sum((x - x.mean()) ** 2)))
+    assert np.mean(slopes) == pytest.approx(3, abs=0.02)
+    assert np.std(slopes) == pytest.approx(np.mean(quoted), rel=0.1)
+    assert np.mean(chi) == pytest.approx(1, abs=0.1)
+
+
+def test_weighted_fit_refuses_bad_errors():
+    with pytest.raises(ValueError, match="se ="):
+        ladder.weighted_linear_fit(np.ones((3, 1)), np.ones(3), np.array([1.0, 0.0, 1.0]))
+
+
+def test_lambda_extrapolation_exact():
+    LD = np.array([20.0, 30, 45, 60])
+    lam = 0.26 + 1.5 / LD
+    ex = ladder.lambda_extrapolation(LD, lam, np.full(4, 0.005))
+    assert ex["lambda_inf"] == pytest.approx(0.26, abs=1e-12)
+    assert ex["a"] == pytest.approx(1.5, abs=1e-10)
+
+
+@pytest.mark.parametrize("truth", ["B", "D"])
+def test_scaling_models_tell_B_from_D(truth, rng):
+    # the campaign's design: (B, D) = (4, 1), (5, 1), (5, 1.25), (8, 1) mm with 2 %
+    # errors; K = 0.26 B or K = 1.3 D. The true one-parameter model must be preferred.
+    B = np.array([4, 5, 5, 8.0]) * 1e-3
+    D = np.array([1, 1, 1.25, 1.0]) * 1e-3
+    K = 0.26 * B if truth == "B" else 1.3 * D
+    se = 0.02 * K
+    K = K + rng.normal(0, 1, 4) * se
+    res = ladder.scaling_models(B, D, K, se)
+    assert res["preferred"] in (("K = lambda B", "K = K0 + lambda B") if truth == "B"
+                                else ("K = kappa D", "K = alpha D + lambda B"))
+    other = "K = kappa D" if truth == "B" else "K = lambda B"
+    assert res["delta_aic"][other] > 10
+
+
+def _fake_run(d, name, L, B, D, K, K_se, swf=0.5, peak=-0.0025):
+    d.mkdir()
+    X = -np.arange(0.5, L * 1e3, 1.0)[::-1] * 1e-3       # cell centres, orifice wall at X = 0
+    Z = np.arange(0.5, 40, 1.0) * 1e-3
+    # downward speed peaked at `peak` (a Gaussian bump on a ramp), the same in every row
+    s = 0.03 * np.exp(-((X - peak) / (0.3 * L)) ** 2)
+    W = -np.tile(s, (Z.size, 1))
+    with h5py.File(d / "fields.h5", "w") as h:
+        h.attrs["geometry"] = "side"
+        g = h.create_group("deep")
+        g["X"], g["Z"], g["W"], g["row_frames"] = X, Z, W, np.ones(Z.size)
+    z = np.arange(0.012, 0.03, 0.001)
+    fit = {"case": name, "L": L, "B": B, "D": D, "b": 0.2 * L, "K": K, "K_stderr": K_se,
+           "K_virtual_origin": K * 1.2, "K_virtual_origin_stderr": 2 * K_se, "geometry": "side",
+           "z_min": 0.012, "z_min_rule": "default max(2 b, 10 D)", "Z_data": z.tolist(),
+           "Xmax_data": (-0.3 - 0.005 * np.arange(z.size)).tolist(), "Jmax_data": [0.5] * z.size,
+           "nrms": {"J": 0.1, "W": 0.2}, "Q_meter": 3e-4, "Q": 3e-4, "c0": 0.57, "lambda": K / B,
+           "surface_angle_deg": 25.0, "avalanche": {}}
+    params = {"case": {"name": name}, "contact": {"side_wall_friction": swf, "friction": 0.5},
+              "geometry": {"width": L, "gap": B}, "grains": {"diameter": D}}
+    (d / "fit.json").write_text(json.dumps(fit))
+    (d / "case.json").write_text(json.dumps({"params": params}))
+    return d
+
+
+def test_campaign_verdicts_on_synthetic_runs(tmp_path):
+    # a ladder at B = 5 D with lambda = 0.26 + 1.5 D/L exactly, a B-D set at L = 30 D with
+    # K = 0.26 B, and a side-wall pair whose speed peaks sit 2.5 mm and 0.5 mm from the wall
+    runs = []
+    for LD in (20, 30, 45):
+        L = LD * 1e-3
+        lam = 0.26 + 1.5 / LD
+        runs.append(_fake_run(tmp_path / f"l{LD}", f"l{LD}", L, 0.005, 0.001, lam * 0.005, 1e-5))
+    lam30 = 0.26 + 1.5 / 30
+    runs.append(_fake_run(tmp_path / "b4", "b4", 0.030, 0.004, 0.001, lam30 * 0.004, 1e-5))
+    runs.append(_fake_run(tmp_path / "d125", "d125", 0.0375, 0.005, 0.00125, lam30 * 0.005, 1e-5))
+    smooth = _fake_run(tmp_path / "sw0", "sw0", 0.030, 0.005, 0.001, lam30 * 0.005 * 1.1, 1e-5,
+                       swf=0.0, peak=-0.0005)
+    runs.append(smooth)
+    fits = [json.loads((r / "fit.json").read_text()) for r in runs]
+    out_dir = tmp_path / "rep"
+    out_dir.mkdir()
+    figs, parts, out = campaign.verdicts([str(r) for r in runs], fits, out_dir)
+    ex = out["size_ladder"]["origin"]["extrapolation"]
+    assert ex["lambda_inf"] == pytest.approx(0.26, abs=1e-9)
+    assert out["K_B_D"]["origin"]["preferred"] == "K = lambda B"
+    (pair,) = out["side_wall_control"]
+    assert pair["rough"]["case"] == "l30" and pair["smooth"]["case"] == "sw0"
+    # peaks at 2.5 mm and at the wall cell's centre (0.5 mm): the parabola through three
+    # cells of a Gaussian 9 mm wide locates the peak to well under 0.1 mm
+    assert pair["rough"]["wall_layer"]["peak_distance"] == pytest.approx(0.0025, abs=1e-4)
+    assert pair["smooth"]["wall_layer"]["peak_distance"] == pytest.approx(0.0005, abs=1e-4)
+    for name, _ in figs:
+        assert (out_dir / name).is_file()
