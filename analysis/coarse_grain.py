@@ -453,6 +453,10 @@ def bootstrap_rows(blocks, grid, c0, side, deep, n=N_BOOTSTRAP, seed=20261213) -
         q_se = np.where(seen, np.nanstd(qs, axis=0, ddof=1), np.nan)
         j_se = np.where(seen, np.nanstd(js, axis=0, ddof=1), np.nan)
     return {"Q_row_se": q_se, "jmax_over_Q_se": j_se,
+            # the resamples themselves (rows x resamples): the rows' errors are correlated
+            # (shared frames, one normalising Q), and a fit repeated on each resample
+            # carries that into K (model.calibrate.fit_rows)
+            "jmax_over_Q_boot": js.T.astype(np.float32), "resample": np.arange(n),
             "bootstrap": {"blocks": nb, "resamples": n}}
 
 
@@ -498,7 +502,8 @@ def coarse_grain(case_info, dumps, out, kernel="gaussian", width=None, cell=None
 def write_h5(res, out):
     import h5py
     out = Path(out)
-    units = {"Q_row_se": "m^2/s", "jmax_over_Q_se": "1", "row_frames": "1",
+    units = {"Q_row_se": "m^2/s", "jmax_over_Q_se": "1", "row_frames": "1", "jmax_over_Q_boot": "1",
+             "resample": "1",
              "Q_row_over_meter": "1", "Q_row_velocity_over_meter": "1", "Q_row": "m^2/s",
              "Q_row_velocity": "m^2/s", "J_velocity": "m^2/s", "Jmax_velocity": "m^2/s",
              "Xmax_velocity": "m", "psi_velocity": "m^2/s", "X": "m", "Z": "m", "phi": "1", "U": "m/s", "W": "m/s", "speed": "m/s", "ke": "m^2/s^2",
@@ -572,11 +577,14 @@ def attach_dimension_scales(f):
 
     gd = f["deep"]
     X, Z, Xh = scale(gd, "X"), scale(gd, "Z"), scale(gd, "Xhalf")
+    R = scale(gd, "resample") if "resample" in gd else None
     for grp in (gd, gd["front"]):
         for name, ds in grp.items():
-            if not hasattr(ds, "shape") or name in ("X", "Z", "Xhalf"):
+            if not hasattr(ds, "shape") or name in ("X", "Z", "Xhalf", "resample"):
                 continue
-            if ds.ndim == 2:
+            if name == "jmax_over_Q_boot":
+                attach(ds, Z, R)
+            elif ds.ndim == 2:
                 attach(ds, Z, Xh if name in HALF_WIDTH else X)
             elif ds.ndim == 1 and ds.shape[0] == Z.shape[0]:
                 attach(ds, Z)

@@ -109,7 +109,7 @@ def _F_inverse_and_slope(j):
     return x, 1.0 / dF
 
 
-def fit_rows(Z, j, j_se, L, virtual_origin=False) -> dict:
+def fit_rows(Z, j, j_se, L, virtual_origin=False, boot=None) -> dict:
     """K from rows (Z, J_max/Q +- se) through (4.5), weighted by the rows' errors.
 
     In Z^ = Z K / L^2, (4.5) reads F^-1(J_max/Q) = (K/L) Z/L: the measured x = F^-1(j)
@@ -117,7 +117,13 @@ def fit_rows(Z, j, j_se, L, virtual_origin=False) -> dict:
     weighted line through the origin, x = kappa y (the paper's fit), or with a virtual
     origin, x = kappa (y - y0). Standard errors from the row errors, multiplied by
     sqrt(chi^2/dof) when that exceeds 1 (the model then does not describe the rows to
-    their errors: chi2_dof says by how much)."""
+    their errors: chi2_dof says by how much).
+
+    ``boot`` (rows x resamples): the rows' J_max/Q in each resample of a bootstrap over the
+    frames. The rows share frames and the normalising Q, so their errors are correlated
+    and the error propagation above, which treats them as independent, can be too small;
+    with ``boot`` the fit is repeated on every resample (same weights) and K_se is the
+    larger of the two: K_se_rows (propagation) and K_se_bootstrap (spread of the refits)."""
     Z = kinematic.check_positive("Z", Z).ravel()
     j = np.asarray(j, float).ravel()
     s = np.asarray(j_se, float).ravel()
@@ -151,6 +157,12 @@ def fit_rows(Z, j, j_se, L, virtual_origin=False) -> dict:
     out = {"K": float(kappa * L), "K_se": float(np.sqrt(cov[0, 0]) * L), "chi2_dof": chi2 / dof,
            "rows": int(len(Z)), "residual": resid, "residual_se": sx,
            "Zhat": x, "Zhat_se": sx}
+    out["K_se_rows"] = out["K_se"]
+    if boot is not None:
+        kb = _refit_resamples(np.asarray(boot, float), y, w, virtual_origin)
+        if kb is not None:
+            out["K_se_bootstrap"] = float(np.std(kb, ddof=1) * L)
+            out["K_se"] = max(out["K_se_rows"], out["K_se_bootstrap"])
     if virtual_origin:
         y0 = c / kappa
         # y0 = c / kappa: error by propagation with the covariance of (kappa, c)
@@ -163,6 +175,24 @@ def fit_rows(Z, j, j_se, L, virtual_origin=False) -> dict:
     out["residual_trend"] = float(sl[0] / L)          # per m of height, in units of Z^
     out["residual_trend_se"] = float(np.sqrt(cs[0, 0]) / L)
     return out
+
+
+BOOT_MIN = 20   # resamples with every fitted row present, for a bootstrap error
+
+
+def _refit_resamples(boot, y, w, virtual_origin):
+    """kappa = K/L refitted on each bootstrap resample whose rows are all usable."""
+    if boot.ndim != 2 or boot.shape[0] != y.size:
+        raise ValueError(f"boot has shape {boot.shape}: expected ({y.size}, resamples)")
+    good = np.all(np.isfinite(boot) & (boot > 0) & (boot < 1), axis=0)
+    if good.sum() < BOOT_MIN:
+        return None
+    xb = _F_inverse_and_slope(boot[:, good].ravel())[0].reshape(y.size, -1)
+    if not virtual_origin:
+        return (w * y) @ xb / np.sum(w * y * y)
+    A = np.column_stack([y, -np.ones_like(y)]) * np.sqrt(w)[:, None]
+    p, *_ = np.linalg.lstsq(A, xb * np.sqrt(w)[:, None], rcond=None)
+    return p[0]
 
 
 def local_K(Z, j, j_se, L, window: int = 5) -> dict:
@@ -181,12 +211,13 @@ def local_K(Z, j, j_se, L, window: int = 5) -> dict:
     return {"Z": np.array(zc), "K": np.array(K), "K_se": np.array(se), "window": window}
 
 
-def fit_deep_flow(Z, j, j_se, L, z_min, min_frames=None, row_frames=None) -> dict:
+def fit_deep_flow(Z, j, j_se, L, z_min, min_frames=None, row_frames=None, boot=None) -> dict:
     """The deep-flow verdict of one run: the rows used (Z >= z_min, finite errors,
     0.02 < j < 0.98, and seen in at least ``min_frames`` of the steady frames when
     given), K through the origin and with a virtual origin, K from the lower and the upper
     half of the rows, the local K(Z), and whether the halves agree (within 2 combined
-    standard errors) and the residuals show a trend (beyond 2 standard errors)."""
+    standard errors) and the residuals show a trend (beyond 2 standard errors). ``boot``
+    (rows x resamples, all rows): the bootstrap resamples of j, see fit_rows."""
     Z, j, s = (np.asarray(a, float) for a in (Z, j, j_se))
     ok = (Z >= z_min) & np.isfinite(j) & np.isfinite(s) & (s > 0) & (j > 0.02) & (j < 0.98)
     if row_frames is not None and min_frames is not None:
@@ -196,8 +227,9 @@ def fit_deep_flow(Z, j, j_se, L, z_min, min_frames=None, row_frames=None) -> dic
         raise ValueError(f"z_min = {z_min:.4g} m: only {n} usable rows above it (4 needed for a "
                          "K with an error, 6 for the halves); lower z_min or give a deeper run")
     Zr, jr, sr = Z[ok], j[ok], s[ok]
-    origin = fit_rows(Zr, jr, sr, L)
-    virtual = fit_rows(Zr, jr, sr, L, virtual_origin=True)
+    br = None if boot is None else np.asarray(boot, float)[ok]
+    origin = fit_rows(Zr, jr, sr, L, boot=br)
+    virtual = fit_rows(Zr, jr, sr, L, virtual_origin=True, boot=br)
     out = {"rows": ok, "z_min": float(z_min), "origin": origin, "virtual_origin": virtual,
            "trend_flag": bool(abs(origin["residual_trend"]) > 2 * origin["residual_trend_se"]),
            "lower": None, "upper": None, "halves_differ_by": float("nan"),
@@ -205,7 +237,8 @@ def fit_deep_flow(Z, j, j_se, L, z_min, min_frames=None, row_frames=None) -> dic
     if n >= 6:   # halves of >= 3 rows each, and sliding windows
         med = np.median(Zr)
         lo, hi = Zr <= med, Zr > med
-        lower, upper = fit_rows(Zr[lo], jr[lo], sr[lo], L), fit_rows(Zr[hi], jr[hi], sr[hi], L)
+        lower = fit_rows(Zr[lo], jr[lo], sr[lo], L, boot=None if br is None else br[lo])
+        upper = fit_rows(Zr[hi], jr[hi], sr[hi], L, boot=None if br is None else br[hi])
         diff = upper["K"] - lower["K"]
         diff_se = float(np.hypot(upper["K_se"], lower["K_se"]))
         out.update(lower=lower, upper=upper, halves_differ_by=float(diff), halves_differ_se=diff_se,

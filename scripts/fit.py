@@ -81,7 +81,9 @@ def deep_verdict(deep, Q, L, b, D, z_min=None) -> dict:
     rule = "given"
     if z_min is None:
         z_min, rule = calibrate.default_z_min(b, D), "default max(2 b, 10 D)"
-    args = dict(min_frames=0.25, row_frames=deep.get("row_frames"))
+    # the bootstrap resamples (fields.h5 from before they were stored: errors from the
+    # rows' own errors only, as fit_rows says)
+    args = dict(min_frames=0.25, row_frames=deep.get("row_frames"), boot=deep.get("jmax_over_Q_boot"))
     j, se = deep["Jmax"] / Q, deep["jmax_over_Q_se"]
     try:
         v = calibrate.fit_deep_flow(deep["Z"], j, se, L, z_min, **args)
@@ -103,6 +105,7 @@ def deep_verdict(deep, Q, L, b, D, z_min=None) -> dict:
     nan = float("nan")
     rows = v["rows"]
     out = {"K": o["K"], "K_stderr": o["K_se"], "K_chi2_dof": o["chi2_dof"],
+           "K_stderr_rows": o["K_se_rows"], "K_stderr_bootstrap": o.get("K_se_bootstrap", nan),
            "K_virtual_origin": vo["K"], "K_virtual_origin_stderr": vo["K_se"],
            "Z0": vo["Z0"], "Z0_stderr": vo["Z0_se"],
            "K_lower_half": (v["lower"] or {}).get("K", nan), "K_lower_half_stderr": (v["lower"] or {}).get("K_se", nan),
@@ -114,7 +117,9 @@ def deep_verdict(deep, Q, L, b, D, z_min=None) -> dict:
            "rows_used": int(rows.sum()),
            "fit_rule": "rows with Z >= z_min (default max(2 b, 10 D)), 0.02 < J_max/Q < 0.98, "
                        "a bootstrap error, seen in >= 25 % of the steady frames; weighted by "
-                       "the block-bootstrap errors",
+                       "the block-bootstrap errors; K_stderr the larger of the propagated row "
+                       "errors (scaled by sqrt(chi^2/dof) when above 1) and the spread of the "
+                       "fit repeated on each bootstrap resample",
            "local_K": {"Z": v["local"]["Z"].tolist(), "K": v["local"]["K"].tolist(),
                        "K_se": v["local"]["K_se"].tolist(), "window_rows": v["local"]["window"]}
            if v["local"] else None,

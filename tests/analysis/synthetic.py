@@ -14,9 +14,23 @@ from model.kinematic import DeepFlow
 COLUMNS = ("id", "type", "x", "y", "z", "vx", "vy", "vz", "radius")
 
 
+# DEM-sized velocity fluctuations: in the demo's steady drain the standard deviation of a
+# grain's vx or vz about its 2 mm cell's mean is 0.6, 2.3, 3.7, 5.6 and 7.8 mm/s in cells
+# moving at 0-2, 2-5, 5-10, 10-20 and 20-50 mm/s (20 frames, rows 12-30 mm above the
+# orifice), close to 1.2 mm/s x (|v| / 1 mm/s)^(1/2): DEM_NOISE is that prefactor.
+DEM_NOISE = 1.2e-3
+
+
 def make_frames(rng, L=0.03, B=0.005, D=0.001, K=1.5e-3, Q=5e-4, H0=0.09, zf=-0.003,
-                n_frames=30, frame_dt=0.1, c=0.58, steps_per_frame=1000):
+                n_frames=30, frame_dt=0.1, c=0.58, steps_per_frame=1000, orifice="side",
+                noise=0.0):
+    """Frames of a draining silo: a side orifice at X = 0 of a silo on -L < x < 0, or a
+    bottom orifice centred in a silo on -L < x < L (each half the side solution mirrored,
+    Q per half). ``noise``: velocity fluctuations of standard deviation
+    noise x (|v| / 1 mm/s)^(1/2), independent per grain, frame and component."""
     flow = DeepFlow(L, K, Q)
+    side = orifice == "side"
+    span = L if side else 2 * L
     r = 0.5 * D
     v = 4 / 3 * np.pi * r ** 3
     frames = []
@@ -24,14 +38,19 @@ def make_frames(rng, L=0.03, B=0.005, D=0.001, K=1.5e-3, Q=5e-4, H0=0.09, zf=-0.
     for i in range(n_frames):
         t = i * frame_dt
         H = H0 - Q / L * t
-        n = int(c * L * B * (H - zf) / v)
+        n = int(c * span * B * (H - zf) / v)
         n0 = n0 or n
-        x = rng.uniform(-L, 0, n)
+        x = rng.uniform(-L, 0 if side else L, n)
         y = rng.uniform(r, B - r, n)
         z = rng.uniform(zf, H, n)
         zeval = np.maximum(z, 0.5 * D)
-        vx = flow.U(x, zeval)
-        vz = flow.W(x, zeval)
+        xm = -np.abs(x)                         # the mirror image in the left half
+        vx = flow.U(xm, zeval) * np.where(x > 0, -1.0, 1.0)
+        vz = flow.W(xm, zeval)
+        if noise:
+            sd = noise * np.sqrt(np.hypot(vx, vz) / 1e-3)
+            vx = vx + sd * rng.standard_normal(n)
+            vz = vz + sd * rng.standard_normal(n)
         ids = np.arange(n0 - n + 1, n0 + 1)    # the lowest ids have left
         data = np.column_stack([ids, np.ones(n), x, y, z, vx, np.zeros(n), vz, np.full(n, r)])
         frames.append((i * steps_per_frame, data))
@@ -69,10 +88,10 @@ def write_binary(path, frames, box=BOX, chunks=2):
                 f.write(np.ascontiguousarray(part, "<f8").tobytes())
 
 
-def case_info(L=0.03, B=0.005, D=0.001, zf=-0.003, dt=1e-4, transient=0.0):
+def case_info(L=0.03, B=0.005, D=0.001, zf=-0.003, dt=1e-4, transient=0.0, orifice="side"):
     """A case.json-like dict matching make_frames (time step such that a frame is 0.1 s)."""
     return {"params": {"case": {"name": "synthetic"},
-                       "geometry": {"width": L, "gap": B, "orifice_height": -zf, "orifice": "side",
+                       "geometry": {"width": L, "gap": B, "orifice_height": -zf, "orifice": orifice,
                                     "orifice_opening": 0.008},
                        "grains": {"diameter": D, "density": 2450.0},
                        "contact": {"wall_friction": 0.2327},

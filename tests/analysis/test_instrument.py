@@ -33,19 +33,22 @@ SETTINGS = [("gaussian", 0.25, 1.0), ("gaussian", 0.5, 1.0), ("gaussian", 1.0, 1
             ("bins", None, 1.0), ("gaussian", 0.5, 0.5)]   # kernel, width / D, cell / D
 
 
-def measure(tmp_path, rng, L, B, D, b, K, Q, H0, kernel="gaussian", width=None, cell=None, nf=40):
+def measure(tmp_path, rng, L, B, D, b, K, Q, H0, kernel="gaussian", width=None, cell=None, nf=40,
+            orifice="side", noise=0.0):
     dt_frame = 0.5 * (H0 - b - L / 4) / (Q / L) / nf      # the steady window spans the drain
-    frames = make_frames(rng, L=L, B=B, D=D, K=K, Q=Q, H0=H0, n_frames=nf, frame_dt=dt_frame)
+    frames = make_frames(rng, L=L, B=B, D=D, K=K, Q=Q, H0=H0, n_frames=nf, frame_dt=dt_frame,
+                         orifice=orifice, noise=noise)
     for s, d in frames:
         write_binary(tmp_path / f"dump.{s}.bin", [(s, d)])
-    info = case_info(L, B, D, dt=dt_frame / 1000)
+    info = case_info(L, B, D, dt=dt_frame / 1000, orifice=orifice)
     info["params"]["geometry"]["orifice_opening"] = b
     info["derived"]["dump_every"] = 1000
     res = cg.coarse_grain(info, str(tmp_path / "dump.*.bin"), tmp_path / "f.h5", quiet=True,
                           kernel=kernel, width=width, cell=cell)
     deep, at = res["deep"], res["attrs"]
     v = calibrate.fit_deep_flow(deep["Z"], deep["Jmax"] / at["Q"], deep["jmax_over_Q_se"], L,
-                                calibrate.default_z_min(b, D), 0.25, deep["row_frames"])
+                                calibrate.default_z_min(b, D), 0.25, deep["row_frames"],
+                                boot=deep["jmax_over_Q_boot"])
     return v["origin"], at["Q"]
 
 
