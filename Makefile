@@ -17,7 +17,7 @@ ANALYSIS_SRC := $(wildcard analysis/*.py)
 RENDER_SRC   := dem_cases/case.py dem_cases/render.py dem_cases/template/in.silo.tmpl
 CALIBRATIONS := $(wildcard dem_cases/calibration/*.json)
 
-.PHONY: help deps liggghts venv demo run render estimate publish reference coarse-grain fit report campaign calibrate test test-slurm bench figures clean-case
+.PHONY: help deps liggghts venv demo run render plateau estimate publish reference coarse-grain fit report campaign calibrate test test-slurm bench figures clean-case
 .SECONDARY:
 .DELETE_ON_ERROR:
 
@@ -27,6 +27,7 @@ help:  ## list the targets
 	@echo "make estimate CASE=name   grains, steps, particle-steps and expected wall time (NP ranks)"
 	@echo "make run CASE=name NP=2   DEM run of one case (resumes after an interruption)"
 	@echo "make report CASE=name     coarse-grain, fit and report one case"
+	@echo "make plateau CASE=name    K, Q and J_max at kernel widths D/4, D/2, D (into the report)"
 	@echo "make campaign             every campaign case and reports/campaign/ (or make -j2 campaign NP=1)"
 	@echo "make publish CASE=name    copy a finished run's compact outputs to reference/<case>"
 	@echo "make reference            the reference campaign report from reference/ alone"
@@ -76,6 +77,11 @@ $(RUNS)/%/fields.h5: $(RUNS)/%/dumps.done $(ANALYSIS_SRC)
 $(RUNS)/%/fit.json: $(RUNS)/%/fields.h5 scripts/fit.py $(MODEL_SRC) $(CALIBRATIONS)
 	$(VENV)/bin/silo-fit $(RUNS)/$*
 
+# the kernel-width plateau (three more coarse-grainings of the dumps): made for the demo
+# and on request (make plateau CASE=name); the report shows it when present
+$(RUNS)/%/plateau.json: $(RUNS)/%/dumps.done $(ANALYSIS_SRC) scripts/fit.py scripts/plateau.py
+	$(PY) scripts/plateau.py $(RUNS)/$*
+
 $(RUNS)/%/report/index.html: $(RUNS)/%/fit.json scripts/report.py
 	$(VENV)/bin/silo-report $(RUNS)/$*
 
@@ -87,8 +93,11 @@ run:          $(RUNS)/$(CASE)/dumps.done
 coarse-grain: $(RUNS)/$(CASE)/fields.h5
 fit:          $(RUNS)/$(CASE)/fit.json
 report:       $(RUNS)/$(CASE)/report/index.html
+plateau:      $(RUNS)/$(CASE)/plateau.json
+	@$(MAKE) --no-print-directory -W $(RUNS)/$(CASE)/fit.json report CASE=$(CASE) >/dev/null
 
 demo: deps
+	@$(MAKE) --no-print-directory $(RUNS)/demo/plateau.json
 	@$(MAKE) --no-print-directory report CASE=demo
 	@echo "report: $(RUNS)/demo/report/index.html"
 

@@ -430,8 +430,12 @@ def _row_flux_current(acc, grid, c0, side):
     return q_row, np.where(np.isfinite(q_row), jmax, np.nan)
 
 
+def grid_dz(grid) -> float:
+    return float(np.median(np.diff(grid.z_edges)))
+
+
 def bootstrap_rows(blocks, grid, c0, side, deep, n=N_BOOTSTRAP, seed=20261213) -> dict:
-    """Standard errors per row of the solid-flux discharge Q_row and of J_max / Q from a
+    """Standard errors per row of the solid-flux discharge Q_row and of J_max / Q_row from a
     block bootstrap over the frames: ``n`` resamples of the blocks with replacement
     (multiplicities from a multinomial), each summed into one accumulator. Rows seen in
     few blocks (the top of the silo frame, sampled only while the surface was high) get
@@ -444,9 +448,9 @@ def bootstrap_rows(blocks, grid, c0, side, deep, n=N_BOOTSTRAP, seed=20261213) -
         w = rng.multinomial(nb, np.full(nb, 1.0 / nb))
         acc = Accumulator.merged(blocks, w)
         q_row, jmax = _row_flux_current(acc, grid, c0, side)
-        Q = np.nanmean(q_row[np.isfinite(deep["Q_row"])]) if np.isfinite(deep["Q_row"]).any() else np.nan
         qs.append(q_row)
-        js.append(jmax / Q)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            js.append(np.where(q_row > 0, jmax / q_row, np.nan))
     qs, js = np.array(qs), np.array(js)
     seen = np.isfinite(js).mean(axis=0) >= 0.9
     with np.errstate(invalid="ignore"):
@@ -475,7 +479,11 @@ def deep_fields(F, grid, c0, side, b) -> dict:
     if len(rows) < 3:
         raise ValueError("fewer than 3 complete cross-sections of the deep flow: the silo is too "
                          "shallow for this deep_margin or cell size")
-    pick = rows[np.linspace(0, len(rows) - 1, min(len(rows), 12)).astype(int)]
+    # Q from rows clear of the orifice: a side orifice spans 0 < Z < b of the wall, and
+    # the rows there lose part of the outflow sideways (their flux is below Q)
+    clear = rows[Z[rows] >= (b + grid_dz(grid) if side else 0.5 * b)]
+    rows_q = clear if len(clear) >= 3 else rows
+    pick = rows_q[np.linspace(0, len(rows_q) - 1, min(len(rows_q), 12)).astype(int)]
     Xh = X if side else X[X <= 0]
     nh = len(Xh)
     out = {"Xhalf": Xh}
@@ -484,8 +492,13 @@ def deep_fields(F, grid, c0, side, b) -> dict:
         q_row = np.where(full, q_row, np.nan)
         Q = float(np.mean(q_row[pick]))
         psi, _, _ = fl.streamfunction(Xh, Z, V["U"][:, :nh], V["W"][:, :nh], Q)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            # each row's maximum current over its own discharge: the rows' flux noise
+            # and their current's share one integral and cancel in the ratio, and no
+            # common normalisation ties the rows' errors together
+            jq = np.where(np.isfinite(q_row) & (q_row > 0), jmax / q_row, np.nan)
         out.update({f"J{tag}": J, f"Jmax{tag}": jmax, f"Xmax{tag}": xmax, f"psi{tag}": psi,
-                    f"Q_row{tag}": q_row, f"Q{tag}": Q})
+                    f"Q_row{tag}": q_row, f"Q{tag}": Q, f"Jmax_over_Q_row{tag}": jq})
     return out
 
 
@@ -502,7 +515,7 @@ def coarse_grain(case_info, dumps, out, kernel="gaussian", width=None, cell=None
 def write_h5(res, out):
     import h5py
     out = Path(out)
-    units = {"Q_row_se": "m^2/s", "jmax_over_Q_se": "1", "row_frames": "1", "jmax_over_Q_boot": "1",
+    units = {"Q_row_se": "m^2/s", "jmax_over_Q_se": "1", "row_frames": "1", "jmax_over_Q_boot": "1", "Jmax_over_Q_row": "1", "Jmax_over_Q_row_velocity": "1",
              "resample": "1",
              "Q_row_over_meter": "1", "Q_row_velocity_over_meter": "1", "Q_row": "m^2/s",
              "Q_row_velocity": "m^2/s", "J_velocity": "m^2/s", "Jmax_velocity": "m^2/s",

@@ -211,13 +211,36 @@ def local_K(Z, j, j_se, L, window: int = 5) -> dict:
     return {"Z": np.array(zc), "K": np.array(K), "K_se": np.array(se), "window": window}
 
 
-def fit_deep_flow(Z, j, j_se, L, z_min, min_frames=None, row_frames=None, boot=None) -> dict:
+# The K errors of fit_rows (propagated row errors, scaled by sqrt(chi^2/dof), or the
+# spread of the bootstrap refits) are smaller than the scatter of K over independent
+# realisations of one flow: on synthetic dumps of the kinematic model with a known K at the
+# demo geometry (DEM-sized velocity noise, 16 realisations, tests/analysis/test_instrument.py)
+# the scatter is 2.0-2.1 times the mean quoted error with packing-like (jittered) grain
+# positions and 1.35-1.6 times with Poisson positions, and the rows scatter about the fit
+# by sqrt(chi^2/dof) = 1.4 on average. The block bootstrap over frames thus misses part of
+# the rows' variance and of their correlation; the cause is not located. fit_deep_flow
+# multiplies its K errors by this measured factor when asked (scripts/fit.py does), so
+# that a quoted error covers the truth as often as it claims on data of known K.
+INSTRUMENT_SE_FACTOR = 2.0
+
+
+def _scale_errors(fit, factor):
+    if fit is not None and factor != 1.0:
+        for k in ("K_se", "K_se_rows", "K_se_bootstrap", "Z0_se"):
+            if k in fit:
+                fit[k] = fit[k] * factor
+    return fit
+
+
+def fit_deep_flow(Z, j, j_se, L, z_min, min_frames=None, row_frames=None, boot=None,
+                  se_factor=1.0) -> dict:
     """The deep-flow verdict of one run: the rows used (Z >= z_min, finite errors,
     0.02 < j < 0.98, and seen in at least ``min_frames`` of the steady frames when
     given), K through the origin and with a virtual origin, K from the lower and the upper
     half of the rows, the local K(Z), and whether the halves agree (within 2 combined
     standard errors) and the residuals show a trend (beyond 2 standard errors). ``boot``
-    (rows x resamples, all rows): the bootstrap resamples of j, see fit_rows."""
+    (rows x resamples, all rows): the bootstrap resamples of j, see fit_rows. ``se_factor``
+    multiplies every K error (INSTRUMENT_SE_FACTOR for coarse-grained rows)."""
     Z, j, s = (np.asarray(a, float) for a in (Z, j, j_se))
     ok = (Z >= z_min) & np.isfinite(j) & np.isfinite(s) & (s > 0) & (j > 0.02) & (j < 0.98)
     if row_frames is not None and min_frames is not None:
@@ -242,6 +265,13 @@ def fit_deep_flow(Z, j, j_se, L, z_min, min_frames=None, row_frames=None, boot=N
         diff = upper["K"] - lower["K"]
         diff_se = float(np.hypot(upper["K_se"], lower["K_se"]))
         out.update(lower=lower, upper=upper, halves_differ_by=float(diff), halves_differ_se=diff_se,
-                   halves_agree=bool(abs(diff) <= 2 * diff_se),
                    local=local_K(Zr, jr, sr, L, window=max(3, min(7, n // 3))))
+    for key in ("origin", "virtual_origin", "lower", "upper"):
+        _scale_errors(out[key], se_factor)
+    if out["local"] is not None:
+        out["local"]["K_se"] = out["local"]["K_se"] * se_factor
+    if out["lower"] is not None:
+        out["halves_differ_se"] = float(np.hypot(out["upper"]["K_se"], out["lower"]["K_se"]))
+        out["halves_agree"] = bool(abs(out["halves_differ_by"]) <= 2 * out["halves_differ_se"])
+    out["se_factor"] = float(se_factor)
     return out

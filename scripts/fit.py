@@ -24,10 +24,16 @@ from scripts.silo_io import ROOT, atomic_json, load_run, nrms, windows
 from model import avalanche, calibrate, kinematic, scales  # noqa: E402
 
 
+def row_current(deep, Q):
+    """J_max/Q per row: each row over its own solid-flux discharge (fields.h5 has it since
+    the rows' errors were decoupled), else over the run's Q."""
+    return deep["Jmax_over_Q_row"] if "Jmax_over_Q_row" in deep else deep["Jmax"] / Q
+
+
 def deep_rows(deep, Q, b):
     W = deep["W"]
     Z = deep["Z"]
-    j = deep["Jmax"] / Q
+    j = row_current(deep, Q)
     full = np.isfinite(W[:, :len(deep["Xhalf"])]).all(axis=1)
     return full & (Z > 0.5 * b) & (j > 0.02) & (j < 0.98)
 
@@ -83,8 +89,9 @@ def deep_verdict(deep, Q, L, b, D, z_min=None) -> dict:
         z_min, rule = calibrate.default_z_min(b, D), "default max(2 b, 10 D)"
     # the bootstrap resamples (fields.h5 from before they were stored: errors from the
     # rows' own errors only, as fit_rows says)
-    args = dict(min_frames=0.25, row_frames=deep.get("row_frames"), boot=deep.get("jmax_over_Q_boot"))
-    j, se = deep["Jmax"] / Q, deep["jmax_over_Q_se"]
+    args = dict(min_frames=0.25, row_frames=deep.get("row_frames"), boot=deep.get("jmax_over_Q_boot"),
+                se_factor=calibrate.INSTRUMENT_SE_FACTOR)
+    j, se = row_current(deep, Q), deep["jmax_over_Q_se"]
     try:
         v = calibrate.fit_deep_flow(deep["Z"], j, se, L, z_min, **args)
     except ValueError:
@@ -106,6 +113,7 @@ def deep_verdict(deep, Q, L, b, D, z_min=None) -> dict:
     rows = v["rows"]
     out = {"K": o["K"], "K_stderr": o["K_se"], "K_chi2_dof": o["chi2_dof"],
            "K_stderr_rows": o["K_se_rows"], "K_stderr_bootstrap": o.get("K_se_bootstrap", nan),
+           "K_stderr_factor": v["se_factor"],
            "K_virtual_origin": vo["K"], "K_virtual_origin_stderr": vo["K_se"],
            "Z0": vo["Z0"], "Z0_stderr": vo["Z0_se"],
            "K_lower_half": (v["lower"] or {}).get("K", nan), "K_lower_half_stderr": (v["lower"] or {}).get("K_se", nan),
@@ -116,14 +124,16 @@ def deep_verdict(deep, Q, L, b, D, z_min=None) -> dict:
            "residual_trend_flag": v["trend_flag"], "z_min": v["z_min"], "z_min_rule": rule,
            "rows_used": int(rows.sum()),
            "fit_rule": "rows with Z >= z_min (default max(2 b, 10 D)), 0.02 < J_max/Q < 0.98, "
-                       "a bootstrap error, seen in >= 25 % of the steady frames; weighted by "
+                       "a bootstrap error, seen in >= 25 % of the steady frames; J_max over "
+                       "each row's own solid-flux discharge; weighted by "
                        "the block-bootstrap errors; K_stderr the larger of the propagated row "
                        "errors (scaled by sqrt(chi^2/dof) when above 1) and the spread of the "
-                       "fit repeated on each bootstrap resample",
+                       "fit repeated on each bootstrap resample, times the instrument's measured "
+                       "factor model.calibrate.INSTRUMENT_SE_FACTOR",
            "local_K": {"Z": v["local"]["Z"].tolist(), "K": v["local"]["K"].tolist(),
                        "K_se": v["local"]["K_se"].tolist(), "window_rows": v["local"]["window"]}
            if v["local"] else None,
-           "Z_data": deep["Z"][rows].tolist(), "Jmax_data": (deep["Jmax"][rows] / Q).tolist(),
+           "Z_data": deep["Z"][rows].tolist(), "Jmax_data": j[rows].tolist(),
            "Jmax_se_data": deep["jmax_over_Q_se"][rows].tolist(),
            "Xmax_data": (deep["Xmax"][rows] / L).tolist(),
            "residual_data": o["residual"].tolist(), "residual_se_data": o["residual_se"].tolist()}

@@ -245,6 +245,10 @@ def fig_depth(F, fit, av, out):
 
 
 CAPTIONS = {
+    "plateau.png": "The run coarse-grained again at Gaussian widths D/4, D/2 and D (cell D): K "
+                   "through the origin and with a virtual origin, the solid-flux Q over the meter, "
+                   "and J_max/Q_row at three heights of the rows used. A result of the flow, not of "
+                   "the instrument, stays flat (scripts/plateau.py).",
     "local_K.png": "Left: K fitted through the origin on sliding windows of rows (dots), on the "
                    "lower and upper half of the rows (squares), and over all rows through the "
                    "origin and with a virtual origin (bands: one standard error). Right: "
@@ -354,6 +358,13 @@ def report(run_dir):
         fig_depth(F, fit, av, out / "depth_surface.png")
         figs += ["streamlines.png", "layer_speed.png", "q_k.png", "depth_surface.png"]
     summary = {k: v for k, v in fit.items() if not isinstance(v, list)}
+    plateau = run_dir / "plateau.json"
+    if plateau.is_file() and (run_dir / "plateau.png").is_file():
+        shutil.copy(run_dir / "plateau.png", out / "plateau.png")
+        figs.append("plateau.png")
+        pl = load_json_output(plateau)
+        summary["plateau_K_spread"] = pl["K_spread"]
+        summary["plateau"] = pl["fits"]
     atomic_json(out / "summary.json", summary)
     write_index(out, fit, figs)
     final = run_dir / "report"

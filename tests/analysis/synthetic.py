@@ -23,11 +23,15 @@ DEM_NOISE = 1.2e-3
 
 def make_frames(rng, L=0.03, B=0.005, D=0.001, K=1.5e-3, Q=5e-4, H0=0.09, zf=-0.003,
                 n_frames=30, frame_dt=0.1, c=0.58, steps_per_frame=1000, orifice="side",
-                noise=0.0):
+                noise=0.0, positions="uniform"):
     """Frames of a draining silo: a side orifice at X = 0 of a silo on -L < x < 0, or a
     bottom orifice centred in a silo on -L < x < L (each half the side solution mirrored,
     Q per half). ``noise``: velocity fluctuations of standard deviation
-    noise x (|v| / 1 mm/s)^(1/2), independent per grain, frame and component."""
+    noise x (|v| / 1 mm/s)^(1/2), independent per grain, frame and component.
+    ``positions``: "uniform" (independent, a Poisson gas: its density noise in a cell of
+    N grains is N^-1/2) or "jittered" (one grain in each cell of a regular lattice of the
+    mean spacing, at a uniform random place within it: the nearly fixed density of a
+    packing)."""
     flow = DeepFlow(L, K, Q)
     side = orifice == "side"
     span = L if side else 2 * L
@@ -40,9 +44,7 @@ def make_frames(rng, L=0.03, B=0.005, D=0.001, K=1.5e-3, Q=5e-4, H0=0.09, zf=-0.
         H = H0 - Q / L * t
         n = int(c * span * B * (H - zf) / v)
         n0 = n0 or n
-        x = rng.uniform(-L, 0 if side else L, n)
-        y = rng.uniform(r, B - r, n)
-        z = rng.uniform(zf, H, n)
+        x, y, z = _positions(rng, n, (-L, 0 if side else L), (r, B - r), (zf, H), positions)
         zeval = np.maximum(z, 0.5 * D)
         xm = -np.abs(x)                         # the mirror image in the left half
         vx = flow.U(xm, zeval) * np.where(x > 0, -1.0, 1.0)
@@ -55,6 +57,21 @@ def make_frames(rng, L=0.03, B=0.005, D=0.001, K=1.5e-3, Q=5e-4, H0=0.09, zf=-0.
         data = np.column_stack([ids, np.ones(n), x, y, z, vx, np.zeros(n), vz, np.full(n, r)])
         frames.append((i * steps_per_frame, data))
     return frames
+
+
+def _positions(rng, n, xr, yr, zr, kind):
+    if kind == "uniform":
+        return rng.uniform(*xr, n), rng.uniform(*yr, n), rng.uniform(*zr, n)
+    if kind != "jittered":
+        raise ValueError(f"positions = {kind!r}: allowed values are uniform, jittered")
+    ext = np.array([xr[1] - xr[0], yr[1] - yr[0], zr[1] - zr[0]])
+    a = (np.prod(ext) / n) ** (1 / 3)
+    m = np.maximum(np.ceil(ext / a).astype(int), 1)
+    while np.prod(m) < n:
+        m[np.argmax(ext / m)] += 1
+    idx = np.stack(np.unravel_index(rng.permutation(np.prod(m))[:n], m), axis=1)
+    p = (idx + rng.uniform(0, 1, (n, 3))) * (ext / m) + np.array([xr[0], yr[0], zr[0]])
+    return p[:, 0], p[:, 1], p[:, 2]
 
 
 BOX = ((-0.04, 0.01), (-1e-4, 0.0051), (-0.01, 0.12))
