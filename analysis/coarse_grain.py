@@ -262,10 +262,15 @@ class SiloCoarseGraining:
         # time at these dump intervals); the whole is the sum of the blocks
         nsteady = i1 + 1 - i0
         self.n_blocks = int(np.clip(nsteady // 3, 2, N_BLOCKS))
-        self.blocks = [Accumulator(self.deep_grid, kern, wid) for _ in range(self.n_blocks)]
+        # stress and wall-force columns (case option output.stresses): their sums ride on
+        # the deep and window accumulators
+        cols = set(self.columns or ())
+        self.stresses = all(c in cols for c in STRESS_INPUTS)
+        ex = STRESS_EXTRAS if self.stresses else ()
+        self.blocks = [Accumulator(self.deep_grid, kern, wid, extras=ex) for _ in range(self.n_blocks)]
         self.front = Accumulator(self.deep_grid, kern, wid)
         self.edges = np.linspace(self.t[i0], self.t[i1] + 1e-12, self.n_windows + 1)
-        self.wins = [Accumulator(self.win_grid, kern, wid) for _ in range(self.n_windows)]
+        self.wins = [Accumulator(self.win_grid, kern, wid, extras=ex) for _ in range(self.n_windows)]
         self.win_frames = [[] for _ in range(self.n_windows)]
         self.zc = np.repeat(self.deep_grid.z[:, None], self.deep_grid.shape[1], axis=1).ravel()
         self.nsteady = 0
@@ -278,14 +283,19 @@ class SiloCoarseGraining:
         vol = 4 / 3 * np.pi * r ** 3
         ins = (x >= self.xlo) & (x <= self.xhi) & (z >= self.zf)  # grains already outside are not in the silo
         x, z, u, w, vol = x[ins], z[ins], u[ins], w[ins], vol[ins]
+        ex = None
+        if self.stresses:
+            v = fr["vy"][ins]
+            ex = {"vuu": vol * u * u, "vvv": vol * v * v, "vww": vol * w * w, "vuw": vol * u * w}
+            ex.update({c: fr[c][ins] for c in STRESS_INPUTS})
         mask = self.zc < self.H[j] - self.deep_margin
         blk = (j - self.i0) * self.n_blocks // (self.i1 + 1 - self.i0)
-        self.blocks[blk].add(x, z, u, w, vol, mask)
+        self.blocks[blk].add(x, z, u, w, vol, mask, extra=ex)
         if fr.has("y"):
             fm = fr["y"][ins] < self.D
             self.front.add(x[fm], z[fm], u[fm], w[fm], vol[fm], mask)
         wi = min(int(np.searchsorted(self.edges, self.t[j], side="right") - 1), self.n_windows - 1)
-        self.wins[wi].add(x, z - self.H[j], u, w, vol)
+        self.wins[wi].add(x, z - self.H[j], u, w, vol, extra=ex)
         self.win_frames[wi].append(j)
         zr = z - self.H[j]
         self._window_volume += float(vol[(zr >= self.win_grid.z_edges[0]) & (zr < self.win_grid.z_edges[-1])].sum())
@@ -309,6 +319,8 @@ class SiloCoarseGraining:
         F = self.deep.fields(min_count=3)
         Ff = self.front.fields(min_count=3)
         deep = deep_fields(F, self.deep_grid, self.c0, self.side, self.p["geometry"]["orifice_opening"])
+        if self.stresses:
+            deep.update(stress_fields(F, self.p["grains"]["density"], self.B))
         deep.update(bootstrap_rows(self.blocks, self.deep_grid, self.c0, self.side, deep))
         deep["row_frames"] = np.nanmax(F["frames"], axis=1) / max(self.nsteady, 1)
         boot = deep.pop("bootstrap")
@@ -376,6 +388,8 @@ class SiloCoarseGraining:
             if not self.win_frames[wi]:
                 continue
             Fw = acc.fields(min_count=3)
+            if self.stresses:
+                Fw.update(stress_fields(Fw, self.p["grains"]["density"], self.B))
             Hw = float(np.mean(self.H[self.win_frames[wi]]))
             Zs = fl.free_surface(self.win_grid.z, Fw["phi"], 0.5 * c0)
             alpha, _ = fl.surface_angle(self.win_grid.x, Zs, 2 * D)
@@ -405,6 +419,44 @@ class SiloCoarseGraining:
 
 N_BLOCKS = 12
 N_BOOTSTRAP = 300
+
+# per-grain inputs of the stress and wall fields (dem_cases.case.STRESS_COLUMNS): the pair
+# (contact) part of LIGGGHTS's compute stress/atom, stress times volume in the LAMMPS
+# convention (the negative of the pressure tensor: tensile positive), and the force of the
+# front plus back walls on the grain (x, z and the normal component into the gap)
+STRESS_INPUTS = ("sc_xx", "sc_yy", "sc_zz", "sc_xz", "wf_x", "wf_z", "wf_n")
+STRESS_EXTRAS = ("vuu", "vvv", "vww", "vuw") + STRESS_INPUTS
+STRESS_FIELDS = ("sigma_xx", "sigma_yy", "sigma_zz", "sigma_xz", "pressure", "sigma_k_xz",
+                 "wall_tx", "wall_tz", "wall_sn", "wall_mu")
+
+
+def stress_fields(F, rho_s, B) -> dict:
+    """Gap-averaged stress and wall tractions from the accumulated sums (Pa), with ONE
+    sign convention: compressive positive (pressure > 0 in a packing at rest).
+
+    sigma = sigma^c + sigma^k: the contact part is minus the kernel-weighted sum of the
+    grains' stress/atom pair virials per unit volume; the kinetic part is the mass-weighted
+    velocity fluctuation about the local mean, rho_s (<phi v_a v_b> - phi V_a V_b) (the
+    ke part of stress/atom is not used: it holds the full velocity, mean flow included).
+    Pressure = trace / 3. Wall tractions: the force of both walls on the grains per unit
+    area of one wall, sum f / (2 A) = (sum f / V) B / 2; wall_sn the normal stress on the
+    walls, wall_tx, wall_tz the shear traction on the grains (opposing their slip), and
+    wall_mu = |(wall_tx, wall_tz)| / wall_sn the mobilised wall friction."""
+    phi = F["phi"]
+    U = np.where(np.isfinite(F["U"]), F["U"], 0.0)
+    W = np.where(np.isfinite(F["W"]), F["W"], 0.0)
+    out = {"sigma_xx": -F["sc_xx"] + rho_s * (F["vuu"] - phi * U * U),
+           "sigma_yy": -F["sc_yy"] + rho_s * F["vvv"],
+           "sigma_zz": -F["sc_zz"] + rho_s * (F["vww"] - phi * W * W),
+           "sigma_xz": -F["sc_xz"] + rho_s * (F["vuw"] - phi * U * W),
+           "sigma_k_xz": rho_s * (F["vuw"] - phi * U * W)}
+    out["pressure"] = (out["sigma_xx"] + out["sigma_yy"] + out["sigma_zz"]) / 3
+    out["wall_tx"], out["wall_tz"] = F["wf_x"] * B / 2, F["wf_z"] * B / 2
+    out["wall_sn"] = F["wf_n"] * B / 2
+    with np.errstate(divide="ignore", invalid="ignore"):
+        out["wall_mu"] = np.where(out["wall_sn"] > 0,
+                                  np.hypot(out["wall_tx"], out["wall_tz"]) / out["wall_sn"], np.nan)
+    return out
 
 
 def row_discharge_and_current(W, X, span, side):
@@ -516,7 +568,9 @@ def write_h5(res, out):
     import h5py
     out = Path(out)
     units = {"Q_row_se": "m^2/s", "jmax_over_Q_se": "1", "row_frames": "1", "jmax_over_Q_boot": "1", "Jmax_over_Q_row": "1", "Jmax_over_Q_row_velocity": "1",
-             "resample": "1",
+             "resample": "1", "sigma_xx": "Pa", "sigma_yy": "Pa", "sigma_zz": "Pa", "sigma_xz": "Pa",
+             "pressure": "Pa", "sigma_k_xz": "Pa", "wall_tx": "Pa", "wall_tz": "Pa", "wall_sn": "Pa",
+             "wall_mu": "1",
              "Q_row_over_meter": "1", "Q_row_velocity_over_meter": "1", "Q_row": "m^2/s",
              "Q_row_velocity": "m^2/s", "J_velocity": "m^2/s", "Jmax_velocity": "m^2/s",
              "Xmax_velocity": "m", "psi_velocity": "m^2/s", "X": "m", "Z": "m", "phi": "1", "U": "m/s", "W": "m/s", "speed": "m/s", "ke": "m^2/s^2",
@@ -551,8 +605,9 @@ def write_h5(res, out):
             for a in ("t0", "t1", "H", "alpha", "nframes", "deep_cells_filled", "deep_extrapolated_by"):
                 gw.attrs[a] = s[a]
             put(gw, "H", s["H"])
-            for k2 in ("phi", "U", "W", "speed", "count"):
-                put(gw, k2, s["fields"][k2])
+            for k2 in ("phi", "U", "W", "speed", "count") + STRESS_FIELDS:
+                if k2 in s["fields"]:
+                    put(gw, k2, s["fields"][k2])
             put(gw, "Zs", s["Zs"])
             put(gw, "dspeed", s["dspeed"])
             if s["prof"] is not None:

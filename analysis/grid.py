@@ -83,7 +83,10 @@ class Accumulator:
     FIELDS = ("vol", "vol_u", "vol_w", "vol_e", "count")
 
     def __init__(self, grid: Grid, kernel: str = "gaussian", width: float | None = None,
-                 x_walls: bool = True):
+                 x_walls: bool = True, extras: tuple = ()):
+        """``extras``: names of further per-grain quantities, summed with the same kernel
+        weights (not volume-weighted); ``fields`` returns each as a density per unit cell
+        volume and frame, e.g. a per-grain stress times volume becomes a stress."""
         if kernel not in KERNELS:
             raise ValueError(f"kernel = {kernel!r}: allowed values are {', '.join(KERNELS)}")
         if kernel == "gaussian":
@@ -91,7 +94,8 @@ class Accumulator:
                 raise ValueError(f"width = {width!r}: a positive kernel width (m) is needed")
         self.grid, self.kernel, self.width, self.x_walls = grid, kernel, width, x_walls
         n = grid.shape[0] * grid.shape[1]
-        self.sums = {f: np.zeros(n) for f in self.FIELDS}
+        self.extras = tuple(extras)
+        self.sums = {f: np.zeros(n) for f in self.FIELDS + tuple(f"x_{e}" for e in self.extras)}
         self.frames = np.zeros(n)      # frames in which each cell was sampled
         self.nframes = 0
         if kernel == "gaussian":
@@ -105,9 +109,12 @@ class Accumulator:
             self._trunc = float(erf((self.kx * dx) / (np.sqrt(2) * width))
                                 * erf((self.kz * dz) / (np.sqrt(2) * width)))
 
-    def add(self, x, z, u, w, vol, cell_mask=None):
+    def add(self, x, z, u, w, vol, cell_mask=None, extra=None):
         """One frame: centres (x, z), velocities (u, w) and volumes of its grains.
-        ``cell_mask`` (flat, bool) limits the frame to some cells (others not sampled)."""
+        ``cell_mask`` (flat, bool) limits the frame to some cells (others not sampled);
+        ``extra``: the per-grain arrays of the accumulator's extras, by name."""
+        if self.extras and (extra is None or set(extra) != set(self.extras)):
+            raise ValueError(f"extra: expected arrays {', '.join(self.extras)}")
         g = self.grid
         nz, nx = g.shape
         sampled = np.ones(nx * nz, bool) if cell_mask is None else np.asarray(cell_mask, bool).ravel()
@@ -124,10 +131,12 @@ class Accumulator:
             if cell_mask is not None:
                 keep = sampled[flat]
                 flat, sel = flat[keep], np.flatnonzero(ok)[keep]
-                vol, u, w = vol[sel], u[sel], w[sel]
             else:
-                vol, u, w = vol[ok], u[ok], w[ok]
+                sel = np.flatnonzero(ok)
+            vol, u, w = vol[sel], u[sel], w[sel]
             m = nx * nz
+            for e in self.extras:
+                self.sums[f"x_{e}"] += np.bincount(flat, weights=np.asarray(extra[e])[sel], minlength=m)
             vu, vw = vol * u, vol * w
             self.sums["vol"] += np.bincount(flat, weights=vol, minlength=m)
             self.sums["vol_u"] += np.bincount(flat, weights=vu, minlength=m)
@@ -153,6 +162,9 @@ class Accumulator:
         self.sums["vol_w"] += np.bincount(flat, weights=v * ww, minlength=nx * nz)
         self.sums["vol_e"] += np.bincount(flat, weights=v * (uu ** 2 + ww ** 2), minlength=nx * nz)
         self.sums["count"] += np.bincount(flat, weights=wgt, minlength=nx * nz)
+        for e in self.extras:
+            self.sums[f"x_{e}"] += np.bincount(flat, weights=np.asarray(extra[e])[rows] * wgt,
+                                               minlength=nx * nz)
 
     @classmethod
     def merged(cls, parts, weights=None):
@@ -162,7 +174,7 @@ class Accumulator:
         out = cls.__new__(cls)
         out.__dict__.update({k: v for k, v in first.__dict__.items() if k not in ("sums", "frames", "nframes")})
         w = np.ones(len(parts)) if weights is None else np.asarray(weights, float)
-        out.sums = {f: sum(wi * p.sums[f] for wi, p in zip(w, parts)) for f in cls.FIELDS}
+        out.sums = {f: sum(wi * p.sums[f] for wi, p in zip(w, parts)) for f in first.sums}
         out.frames = sum(wi * p.frames for wi, p in zip(w, parts))
         out.nframes = int(sum(wi * p.nframes for wi, p in zip(w, parts)))
         return out
@@ -185,4 +197,7 @@ class Accumulator:
             ke = np.where(enough, 0.5 * self.sums["vol_e"] / self.sums["vol"], np.nan)
         out = {"phi": phi, "U": U, "W": W, "speed": np.hypot(U, W), "ke": ke,
                "count": self.sums["count"], "frames": self.frames}
+        with np.errstate(divide="ignore", invalid="ignore"):
+            for e in self.extras:
+                out[e] = np.where(self.frames > 0, self.sums[f"x_{e}"] / (cellv * self.frames), np.nan)
         return {k: v.reshape(shape) for k, v in out.items()}
