@@ -173,6 +173,7 @@ def fit_run(run_dir, z_min=None) -> dict:
     J_model = flow.J(np.clip(XX, -L, 0.0), ZZ)
     out = {
         "case": p["case"]["name"], "geometry": g["orifice"], "L": L, "B": B, "D": D, "b": b,
+        "wall_friction_mobilised": wall_friction_summary(F, c["wall_friction"]),
         "Q": Q, "Q_flux": Q, "Q_velocities": float(at.get("Q_velocity", float("nan"))),
         "Q_meter": float(at["Q_meter"]), "Q_ratio": float(at["Q_ratio"]),
         "H_steady": [float(v) for v in at.get("H_steady", [float("nan")] * 2)],
@@ -239,6 +240,48 @@ def fit_run(run_dir, z_min=None) -> dict:
     })
     out["avalanche"] = av
     out["nrms"].update(q=av["nrms_q"], k=av["nrms_k"])
+    return out
+
+
+def _quartiles(v):
+    v = np.asarray(v, float)
+    v = v[np.isfinite(v)]
+    if v.size == 0:
+        return None
+    q1, med, q3 = np.percentile(v, [25, 50, 75])
+    return {"median": float(med), "q1": float(q1), "q3": float(q3), "cells": int(v.size)}
+
+
+def wall_friction_summary(F, mu_w_assumed) -> dict | None:
+    """The wall friction the grains mobilise (fields from output.stresses): |tau_w| /
+    sigma_n of the front and back walls, in the deep flow (cells with a measurable normal
+    stress) and in the avalanching layer of each descent window (cells where |V - V0|
+    exceeds a tenth of its peak and the solid fraction a third), against the assumed
+    contact value. Also binned by the slip speed (the deep front layer's speed)."""
+    deep = F["deep"]
+    if "wall_mu" not in deep:
+        return None
+    mu, sn = deep["wall_mu"], deep["wall_sn"]
+    ok = np.isfinite(mu) & (sn > 0)
+    out = {"assumed": float(mu_w_assumed), "deep": _quartiles(mu[ok])}
+    slip = deep["front"]["speed"] if "front" in deep and "speed" in deep["front"] else deep["speed"]
+    okb = ok & np.isfinite(slip) & (slip > 0)
+    if okb.sum() >= 20:
+        edges = np.percentile(slip[okb], np.linspace(0, 100, 7))
+        out["by_slip_speed"] = [
+            {"slip_speed_range": [float(a), float(b)], **(_quartiles(mu[okb][(slip[okb] >= a) & (slip[okb] <= b)]) or {})}
+            for a, b in zip(edges[:-1], edges[1:])]
+    layer = []
+    for w in windows(F):
+        if "wall_mu" not in w:
+            continue
+        ds = w.get("dspeed")
+        if ds is None or not np.isfinite(ds).any():
+            continue
+        m = (ds > 0.1 * np.nanmax(ds)) & (w["phi"] > 0.3) & np.isfinite(w["wall_mu"]) & (w["wall_sn"] > 0)
+        layer.append(w["wall_mu"][m])
+    if layer:
+        out["layer"] = _quartiles(np.concatenate(layer))
     return out
 
 

@@ -30,6 +30,30 @@ from analysis import fields as afields  # noqa: E402
 plt.rcParams.update({"figure.dpi": 110, "font.size": 9, "axes.grid": True, "grid.alpha": 0.3})
 
 
+def fig_wall_friction(F, fit, out):
+    """Mobilised wall friction |tau_w| / sigma_n against the slip speed: deep cells (grey),
+    the avalanching layer of each window (colours), the assumed contact value (line)."""
+    wf = fit["wall_friction_mobilised"]
+    deep = F["deep"]
+    fig, ax = plt.subplots(figsize=(5.2, 3.6))
+    slip = deep["front"]["speed"] if "front" in deep and "speed" in deep["front"] else deep["speed"]
+    ok = np.isfinite(deep["wall_mu"]) & (deep["wall_sn"] > 0) & np.isfinite(slip) & (slip > 0)
+    ax.plot(slip[ok] * 1e3, deep["wall_mu"][ok], ".", color="0.6", ms=2, label="deep flow (silo frame)")
+    for i, w in enumerate(windows(F)):
+        if "wall_mu" not in w or w.get("dspeed") is None or not np.isfinite(w["dspeed"]).any():
+            continue
+        m = (w["dspeed"] > 0.1 * np.nanmax(w["dspeed"])) & (w["phi"] > 0.3) & np.isfinite(w["wall_mu"]) & (w["wall_sn"] > 0)
+        ax.plot(w["speed"][m] * 1e3, w["wall_mu"][m], ".", ms=3, label=f"layer, window {i}")
+    ax.axhline(wf["assumed"], color="k", ls="--", lw=1, label=f"assumed mu_w = {wf['assumed']:.3f}")
+    ax.set_xscale("log")
+    ax.set_xlabel("slip speed at the walls (mm/s)")
+    ax.set_ylabel(r"mobilised $|\tau_w| / \sigma_n$")
+    ax.set_ylim(0, max(0.6, 1.3 * wf["assumed"]))
+    ax.legend(fontsize=6)
+    ax.set_title("Wall friction the grains mobilise")
+    save_figure(fig, out)
+
+
 def fig_local_K(fit, out):
     """Is one K enough? Local K(Z) on sliding windows of rows, the two halves and the
     global fits; and the residuals of the global fit against Z."""
@@ -245,6 +269,10 @@ def fig_depth(F, fit, av, out):
 
 
 CAPTIONS = {
+    "wall_friction.png": "Mobilised friction of the front and back walls, |tau_w| / sigma_n per "
+                         "cell from the wall forces on the grains, against the grains' speed at the "
+                         "walls: the deep flow (grey) and the avalanching layer of each descent window; "
+                         "the dashed line is the contact friction the layer model assumes.",
     "plateau.png": "The run coarse-grained again at Gaussian widths D/4, D/2 and D (cell D): K "
                    "through the origin and with a virtual origin, the solid-flux Q over the meter, "
                    "and J_max/Q_row at three heights of the rows used. A result of the flow, not of "
@@ -270,6 +298,17 @@ CAPTIONS = {
     "depth_surface.png": "Layer depth h(x) and the free surface relative to the mean height H, "
                          "DEM dots and model lines.",
 }
+
+
+def _wall_row(wf):
+    if not wf:
+        return "no stress output (case option output.stresses)"
+    parts = []
+    for k, lab in (("layer", "layer"), ("deep", "deep flow")):
+        q = wf.get(k)
+        if q:
+            parts.append(f"{lab} {q['median']:.3f} ({q['q1']:.3f}-{q['q3']:.3f}, {q['cells']} cells)")
+    return "; ".join(parts) + f"; assumed {wf['assumed']:.3f}"
 
 
 def write_index(out_dir, fit, figs):
@@ -302,6 +341,8 @@ def write_index(out_dir, fit, figs):
         ("K from W(X) profiles (mm)", f"{fit['K_profiles'] * 1e3:.3f} +- {fit['K_profiles_stderr'] * 1e3:.3f}"),
         ("lambda = K/B", f"{fit['lambda']:.3f} (paper: 0.26)"),
         ("measured surface angle (deg)", f"{fit['surface_angle_deg']:.1f}"),
+        ("mobilised wall friction |tau_w|/sigma_n, median (quartiles)",
+         _wall_row(fit.get("wall_friction_mobilised"))),
         ("bulk solid fraction c0", f"{fit['c0']:.3f}"),
         ("NRMS W, J", f"{fit['nrms']['W']:.3f}, {fit['nrms']['J']:.3f}"),
     ]
@@ -357,6 +398,9 @@ def report(run_dir):
         fig_qk(F, fit, av, out / "q_k.png")
         fig_depth(F, fit, av, out / "depth_surface.png")
         figs += ["streamlines.png", "layer_speed.png", "q_k.png", "depth_surface.png"]
+    if fit.get("wall_friction_mobilised"):
+        fig_wall_friction(F, fit, out / "wall_friction.png")
+        figs.append("wall_friction.png")
     summary = {k: v for k, v in fit.items() if not isinstance(v, list)}
     plateau = run_dir / "plateau.json"
     if plateau.is_file() and (run_dir / "plateau.png").is_file():
