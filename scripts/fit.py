@@ -204,8 +204,12 @@ def fit_run(run_dir, z_min=None) -> dict:
     mu0 = math.tan(math.radians(out["surface_angle_deg"]))
     alpha = math.atan(mu0)
     use = [w for w in wins if float(w["attrs"]["H"]) > 0.5 * L * math.tan(alpha) + 2 * D]
+    stat = stationary_windows([float(w["attrs"]["alpha"]) for w in use])
+    if stat["first"] is not None:
+        use = use[stat["first"]:]
     av = {"mu_w": mu_w, "mu_w_source": "case contact.wall_friction",
-          "mu0": mu0, "mu0_source": "tan(measured surface angle)", "windows_used": len(use)}
+          "mu0": mu0, "mu0_source": "tan(measured surface angle)", "windows_used": len(use),
+          "stationarity": stat}
     if not use:
         av["status"] = "every window too close to the orifice for the tilted line"
         out["avalanche"] = av
@@ -236,10 +240,31 @@ def fit_run(run_dir, z_min=None) -> dict:
         "nrms_q": nrms(np.concatenate(qm), np.concatenate(qd)),
         "nrms_k": nrms(np.concatenate(km), np.concatenate(kd)),
         "H_windows": [float(w["attrs"]["H"]) for w in use],
+        # grains across the layer: the measured mean depth of the windows used, in D
+        "layer_depth_over_D": float(np.nanmean(np.concatenate([w["h"] for w in use]))) / D,
         "status": "ok",
     })
     out["avalanche"] = av
     out["nrms"].update(q=av["nrms_q"], k=av["nrms_k"])
+    return out
+
+
+ANGLE_TOLERANCE_DEG = 1.5   # the issue's tolerance on the surface angle
+
+
+def stationary_windows(alphas_rad) -> dict:
+    """The stationarity test of the descent windows: the surface has stopped changing from
+    the first window whose angle and every later one's lie within ANGLE_TOLERANCE_DEG of
+    their median. ``first`` is None when even the last two windows differ by more (no
+    stationary stretch: all windows are then used, and the flag says so)."""
+    a = np.degrees(np.asarray(alphas_rad, float))
+    out = {"angles_deg": a.tolist(), "tolerance_deg": ANGLE_TOLERANCE_DEG, "first": None,
+           "stationary": False}
+    for i in range(len(a) - 1):
+        tail = a[i:]
+        if np.all(np.isfinite(tail)) and np.all(np.abs(tail - np.median(tail)) <= ANGLE_TOLERANCE_DEG):
+            out.update(first=i, stationary=True)
+            break
     return out
 
 

@@ -19,6 +19,7 @@ from dem_cases.atomic import atomic_write
 from scripts.silo_io import ROOT, load_fields
 
 FILES = ("case.json", "fields.h5", "fit.json", "run.json", "fill.json", "outflow.txt")
+OPTIONAL = ("plateau.json", "plateau.png")   # the kernel-width plateau, when made
 
 
 def publish(run_dir, ref_root=ROOT / "reference") -> Path:
@@ -32,8 +33,9 @@ def publish(run_dir, ref_root=ROOT / "reference") -> Path:
     tmp = out.with_name(out.name + ".tmp")
     shutil.rmtree(tmp, ignore_errors=True)
     tmp.mkdir(parents=True)
-    for f in FILES:
-        shutil.copy2(run_dir / f, tmp / f)
+    for f in FILES + OPTIONAL:
+        if (run_dir / f).exists():
+            shutil.copy2(run_dir / f, tmp / f)
     shutil.copytree(run_dir / "report", tmp / "report")
     at = load_fields(run_dir / "fields.h5")["attrs"]
     run = json.loads((run_dir / "run.json").read_text())

@@ -355,6 +355,15 @@ def write_index(out_dir, fit, figs):
             ("chi fitted to k(x) (for comparison)", f"{av['chi_fitted']:.3g}"),
             ("NRMS q, k", f"{av['nrms_q']:.3f}, {av['nrms_k']:.3f}"),
         ]
+        st = av.get("stationarity")
+        if st:
+            rows.append(("descent windows: surface angles (deg), stationarity",
+                         ", ".join(f"{a:.1f}" for a in st["angles_deg"]) + "; " +
+                         (f"stationary (within {st['tolerance_deg']} deg of their median) from window "
+                          f"{st['first']}: {av['windows_used']} used" if st["stationary"] else
+                          "NOT stationary: the surface still turns; all windows used")))
+        if "layer_depth_over_D" in av:
+            rows.append(("layer depth in grains (mean h / D of the windows used)", f"{av['layer_depth_over_D']:.1f}"))
         if "chi_predicted" in av:
             se = av.get("chi_predicted_se")
             rows.append(("chi predicted by the calibration vs fitted to k(x)",

@@ -111,3 +111,16 @@ def test_campaign_verdicts_on_synthetic_runs(tmp_path):
     assert pair["smooth"]["wall_layer"]["peak_distance"] == pytest.approx(0.0005, abs=1e-4)
     for name, _ in figs:
         assert (out_dir / name).is_file()
+
+
+def test_stationarity_of_the_descent_windows():
+    from scripts.fit import stationary_windows
+    d = np.radians
+    # a transient first window, then three within 1.5 deg of their median
+    r = stationary_windows(d([18.0, 22.2, 23.1, 22.5]))
+    assert r["stationary"] and r["first"] == 1
+    # still turning at the end: no stationary stretch
+    r = stationary_windows(d([15.0, 19.0, 23.0, 27.0]))
+    assert not r["stationary"] and r["first"] is None
+    # stationary from the start
+    assert stationary_windows(d([22.0, 22.4, 21.8]))["first"] == 0
