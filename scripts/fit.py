@@ -215,6 +215,7 @@ def fit_run(run_dir, z_min=None) -> dict:
         out["avalanche"] = av
         return out
     cal, cal_path = load_calibration(case)
+    out["layer_rheology"] = layer_rheology(F, p["grains"]["density"], D, L, cal)
     chi_fit = fit_chi(L, K, Q, B, D, mu_w, mu0, use)
     if cal:
         # the calibrated rheology: the avalanche is then a prediction, chi_fitted a check
@@ -247,6 +248,60 @@ def fit_run(run_dir, z_min=None) -> dict:
     out["avalanche"] = av
     out["nrms"].update(q=av["nrms_q"], k=av["nrms_k"])
     return out
+
+
+def layer_rheology(F, rho_s, D, L, cal=None) -> dict | None:
+    """The local friction coefficient against the inertia number inside the avalanching
+    layer (fields from output.stresses), the closure (2.14) of the layer model measured
+    where it acts. Per descent window, in the frame of the measured surface slope alpha
+    (downslope t = (cos a, -sin a) towards the orifice wall, normal n = (sin a, cos a)):
+    mu = |t.sigma.n| / n.sigma.n, I = |d u_t / d n| D / (n.sigma.n / rho_s)^1/2, with u_t
+    the downslope velocity and the derivative by central differences on the window grid.
+    Cells: |V - V0| above a tenth of its peak, solid fraction above 0.3, 2 D clear of the
+    side walls. Medians and quartiles of mu in bins of I, and the calibration's mu(I)."""
+    out_I, out_mu = [], []
+    for w in windows(F):
+        if "sigma_xz" not in w or "dspeed" not in w:
+            continue
+        a = float(w["attrs"]["alpha"])
+        if not np.isfinite(a):
+            continue
+        ca, sa = math.cos(a), math.sin(a)
+        sxx, szz, sxz = w["sigma_xx"], w["sigma_zz"], w["sigma_xz"]
+        snn = sxx * sa * sa + 2 * sxz * sa * ca + szz * ca * ca
+        stn = (sxx - szz) * sa * ca + sxz * (ca * ca - sa * sa)
+        ut = w["U"] * ca - w["W"] * sa
+        X, Z = F["surface"]["X"], F["surface"]["Zrel"]
+        dz, dx = np.gradient(ut, Z, X)
+        rate = np.abs(sa * dx + ca * dz)
+        ds = w["dspeed"]
+        xx = np.broadcast_to(X[None, :], ut.shape)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            m = ((ds > 0.1 * np.nanmax(ds)) & (w["phi"] > 0.3) & (snn > 0) & np.isfinite(stn)
+                 & np.isfinite(rate) & (xx > -L + 2 * D) & (xx < -2 * D))
+            I = rate * D / np.sqrt(snn / rho_s)
+            mu = np.abs(stn) / snn
+        out_I.append(I[m])
+        out_mu.append(mu[m])
+    if not out_I:
+        return None
+    I, mu = np.concatenate(out_I), np.concatenate(out_mu)
+    ok = np.isfinite(I) & np.isfinite(mu) & (I > 0)
+    I, mu = I[ok], mu[ok]
+    if I.size < 10:
+        return None
+    edges = np.logspace(np.log10(max(I.min(), 1e-4)), np.log10(I.max()), 7)
+    bins = []
+    for lo, hi in zip(edges[:-1], edges[1:]):
+        q = _quartiles(mu[(I >= lo) & (I <= hi)])
+        if q:
+            Ic = float(np.sqrt(lo * hi))
+            b = {"I_range": [float(lo), float(hi)], **q}
+            if cal:
+                b["mu_calibration"] = float(scales.mu_of_inertia(Ic, cal["mu_s"], cal["mu_2"], cal["I0"]))
+            bins.append(b)
+    return {"cells": int(I.size), "by_I": bins, "I": I.tolist(), "mu": mu.tolist(),
+            "calibration": ({k: cal[k] for k in ("mu_s", "mu_2", "I0")} if cal else None)}
 
 
 ANGLE_TOLERANCE_DEG = 1.5   # the issue's tolerance on the surface angle

@@ -54,6 +54,29 @@ def fig_wall_friction(F, fit, out):
     save_figure(fig, out)
 
 
+def fig_layer_rheology(fit, out):
+    """mu against I inside the avalanching layer, with the calibration's mu(I)."""
+    lr = fit["layer_rheology"]
+    fig, ax = plt.subplots(figsize=(5.2, 3.6))
+    ax.plot(lr["I"], lr["mu"], ".", color="0.65", ms=2, label="layer cells (all windows)")
+    b = lr["by_I"]
+    Ic = [np.sqrt(x["I_range"][0] * x["I_range"][1]) for x in b]
+    ax.errorbar(Ic, [x["median"] for x in b], yerr=[[x["median"] - x["q1"] for x in b],
+                [x["q3"] - x["median"] for x in b]], fmt="ko", ms=4, capsize=2, label="median, quartiles")
+    if lr.get("calibration"):
+        c = lr["calibration"]
+        ii = np.logspace(np.log10(min(lr["I"])), np.log10(max(lr["I"])), 100)
+        ax.plot(ii, c["mu_s"] + (c["mu_2"] - c["mu_s"]) * ii / (c["I0"] + ii), "b-",
+                label=f"calibration mu(I): mu_s = {c['mu_s']:.3f}")
+    ax.set_xscale("log")
+    ax.set_xlabel("inertia number I")
+    ax.set_ylabel(r"$\mu = |\tau| / \sigma_n$ on planes along the surface")
+    ax.set_ylim(0, 1.0)
+    ax.legend(fontsize=6)
+    ax.set_title("The layer's local rheology")
+    save_figure(fig, out)
+
+
 def fig_local_K(fit, out):
     """Is one K enough? Local K(Z) on sliding windows of rows, the two halves and the
     global fits; and the residuals of the global fit against Z."""
@@ -269,6 +292,10 @@ def fig_depth(F, fit, av, out):
 
 
 CAPTIONS = {
+    "layer_mu_I.png": "Local friction coefficient against the inertia number inside the avalanching "
+                      "layer, from the coarse-grained stress on planes along the measured surface and "
+                      "the shear rate normal to them, with the mu(I) of the chute calibration (the "
+                      "closure (2.14) tested where it acts).",
     "wall_friction.png": "Mobilised friction of the front and back walls, |tau_w| / sigma_n per "
                          "cell from the wall forces on the grains, against the grains' speed at the "
                          "walls: the deep flow (grey) and the avalanching layer of each descent window; "
@@ -407,10 +434,15 @@ def report(run_dir):
         fig_qk(F, fit, av, out / "q_k.png")
         fig_depth(F, fit, av, out / "depth_surface.png")
         figs += ["streamlines.png", "layer_speed.png", "q_k.png", "depth_surface.png"]
+    if fit.get("layer_rheology"):
+        fig_layer_rheology(fit, out / "layer_mu_I.png")
+        figs.append("layer_mu_I.png")
     if fit.get("wall_friction_mobilised"):
         fig_wall_friction(F, fit, out / "wall_friction.png")
         figs.append("wall_friction.png")
-    summary = {k: v for k, v in fit.items() if not isinstance(v, list)}
+    summary = {k: v for k, v in fit.items() if not isinstance(v, list) and k != "layer_rheology"}
+    if fit.get("layer_rheology"):
+        summary["layer_rheology_by_I"] = fit["layer_rheology"]["by_I"]
     plateau = run_dir / "plateau.json"
     if plateau.is_file() and (run_dir / "plateau.png").is_file():
         shutil.copy(run_dir / "plateau.png", out / "plateau.png")
