@@ -124,3 +124,28 @@ def test_stationarity_of_the_descent_windows():
     assert not r["stationary"] and r["first"] is None
     # stationary from the start
     assert stationary_windows(d([22.0, 22.4, 21.8]))["first"] == 0
+
+
+def test_layer_rheology_recovers_a_known_sheared_state():
+    # a layer on a surface inclined at 20 deg: in the frame along it (t downslope towards
+    # the orifice wall, n up out of the surface) the stress is sigma_tt = sigma_nn = P,
+    # sigma_tn = MU P, and the downslope speed grows linearly along n (shear rate G).
+    # Rotated into x, z independently of the code under test (sigma = sum of dyads), it
+    # must come back as mu = MU and I = G D / (P / rho_s)^1/2 in every cell.
+    from scripts.fit import layer_rheology
+    a, P, MU, G, D, L, rho = np.radians(20.0), 50.0, 0.42, 30.0, 1e-3, 0.03, 2450.0
+    X = np.linspace(-L + 0.5e-3, -0.5e-3, 30)
+    Z = np.linspace(-0.015, 0.005, 21)
+    XX, ZZ = np.meshgrid(X, Z)
+    t, n = np.array([np.cos(a), -np.sin(a)]), np.array([np.sin(a), np.cos(a)])
+    sig = P * np.outer(t, t) + P * np.outer(n, n) + MU * P * (np.outer(t, n) + np.outer(n, t))
+    ut = G * (n[0] * XX + n[1] * ZZ) + 0.05
+    ones = np.ones_like(XX)
+    win = {"attrs": {"alpha": a}, "sigma_xx": sig[0, 0] * ones, "sigma_zz": sig[1, 1] * ones,
+           "sigma_xz": sig[0, 1] * ones, "U": ut * t[0], "W": ut * t[1], "phi": 0.55 * ones,
+           "dspeed": np.abs(ut)}
+    F = {"surface": {"X": X, "Zrel": Z, "window_00": win}}
+    r = layer_rheology(F, rho, D, L)
+    assert r["cells"] > 100
+    assert np.allclose(r["mu"], MU, rtol=1e-9)
+    assert np.allclose(r["I"], G * D / np.sqrt(P / rho), rtol=1e-6)
