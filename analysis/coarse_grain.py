@@ -406,6 +406,10 @@ class SiloCoarseGraining:
             if self.side and np.isfinite(alpha):
                 prof = fl.layer_profiles(self.win_grid.x, self.win_grid.z, Fw["phi"], Fw["U"], Fw["W"],
                                          U0w, W0w, alpha, -L / 2, 0.0, c0, 0.5 * c0)
+                # the same discharge from the solid flux above the tilted line, no V0
+                _, prof["q_flux"] = fl.layer_discharge_from_flux(
+                    self.win_grid.x, self.win_grid.z, Fw["phi"], Fw["U"], alpha, -L / 2, 0.0, c0,
+                    stations=prof["x"])
             elif self.side:
                 self.notes.append(f"window {wi}: surface angle not measurable (too few surface "
                                   "columns); no layer profiles")
@@ -577,7 +581,7 @@ def write_h5(res, out):
              "count": "grains (summed over frames)", "frames": "frames", "J": "m^2/s",
              "Jmax": "m^2/s", "Xmax": "m", "psi": "m^2/s", "Xhalf": "m", "t": "s", "H": "m",
              "natoms": "grains", "step": "steps", "x": "m", "h": "m", "q": "m^2/s", "k": "m^3/s^2",
-             "zsurf": "m", "Zs": "m", "dspeed": "m/s", "Zrel": "m"}
+             "zsurf": "m", "q_flux": "m^2/s", "Zs": "m", "dspeed": "m/s", "Zrel": "m"}
 
     def put(grp, name, val):
         ds = grp.create_dataset(name, data=np.asarray(val))
@@ -611,7 +615,7 @@ def write_h5(res, out):
             put(gw, "Zs", s["Zs"])
             put(gw, "dspeed", s["dspeed"])
             if s["prof"] is not None:
-                for k2 in ("x", "h", "q", "k", "zsurf"):
+                for k2 in ("x", "h", "q", "k", "zsurf", "q_flux"):
                     put(gw, k2, s["prof"][k2])
                 gw.attrs["peak_speed"] = s["prof"]["peak_speed"]
         put(gs, "X", res["surface_grid"]["X"])

@@ -152,3 +152,25 @@ def layer_profiles(X, Z, phi, U, W, U0, W0, alpha, x_origin, z_origin, c0, phi_c
         q[i] = np.trapezoid(wgt * u[i, seg], zs[seg])
         k[i] = np.trapezoid(wgt * 0.5 * u[i, seg] ** 2, zs[seg])
     return {"x": xs, "h": h, "q": q, "k": k, "zsurf": zsurf, "peak_speed": peak}
+
+
+def layer_discharge_from_flux(X, Z, phi, U, alpha, x_origin, z_origin, c0, n_x=41, stations=None):
+    """The avalanching layer's discharge q(x) from the solid flux alone, the DEM analogue
+    of (2.31) with no deep flow subtracted: in the frame descending with the surface the
+    flow is steady, no grain crosses the free surface, so the solid flux (phi / c0) U through
+    the vertical segment from the tilted line up to the surface is the discharge above the
+    line, q(X) = integral over Z > Z_line(X) of (phi / c0) U dZ. The tilted line passes
+    through (x_origin, z_origin) at ``alpha`` (downslope towards +X). Cells are cut by the
+    line in proportion; cells without data count as empty. Returns x (the downslope
+    coordinate from the origin, m) and q (m^2/s) at ``n_x`` stations (or at ``stations``,
+    downslope coordinates; NaN beyond the grid)."""
+    X, Z = np.asarray(X, float), np.asarray(Z, float)
+    dz = np.diff(Z).mean()
+    ze = np.concatenate([[Z[0] - dz / 2], 0.5 * (Z[1:] + Z[:-1]), [Z[-1] + dz / 2]])
+    flux = _zero_nan(np.asarray(phi, float) * np.asarray(U, float)) / c0
+    zl = z_origin - (X - x_origin) * np.tan(alpha)        # the line's height in each column
+    frac = np.clip((ze[1:, None] - zl[None, :]) / np.diff(ze)[:, None], 0.0, 1.0)
+    qcol = np.sum(flux * frac * np.diff(ze)[:, None], axis=0)
+    x = (X - x_origin) / np.cos(alpha)
+    xs = np.linspace(x.min(), x.max(), n_x) if stations is None else np.asarray(stations, float)
+    return xs, np.interp(xs, x, qcol, left=np.nan, right=np.nan)
