@@ -79,7 +79,7 @@ $(RUNS)/%/fit.json: $(RUNS)/%/fields.h5 scripts/fit.py $(MODEL_SRC) $(CALIBRATIO
 
 # the kernel-width plateau (three more coarse-grainings of the dumps): made for the demo
 # and on request (make plateau CASE=name); the report shows it when present
-$(RUNS)/%/plateau.json: $(RUNS)/%/dumps.done $(ANALYSIS_SRC) scripts/fit.py scripts/plateau.py
+$(RUNS)/%/plateau.json: $(RUNS)/%/dumps.done $(ANALYSIS_SRC) scripts/fit.py scripts/plateau.py | $(VENV)/.installed
 	$(PY) scripts/plateau.py $(RUNS)/$*
 
 $(RUNS)/%/report/index.html: $(RUNS)/%/fit.json scripts/report.py
