@@ -405,11 +405,7 @@ class SiloCoarseGraining:
             prof = None
             if self.side and np.isfinite(alpha):
                 prof = fl.layer_profiles(self.win_grid.x, self.win_grid.z, Fw["phi"], Fw["U"], Fw["W"],
-                                         U0w, W0w, alpha, -L / 2, 0.0, c0, 0.5 * c0)
-                # the same discharge from the solid flux above the tilted line, no V0
-                _, prof["q_flux"] = fl.layer_discharge_from_flux(
-                    self.win_grid.x, self.win_grid.z, Fw["phi"], Fw["U"], alpha, -L / 2, 0.0, c0,
-                    stations=prof["x"])
+                                         U0w, W0w, alpha, -L / 2, 0.0, c0, 0.5 * c0, hdot=self.hdot)
             elif self.side:
                 self.notes.append(f"window {wi}: surface angle not measurable (too few surface "
                                   "columns); no layer profiles")

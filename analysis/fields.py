@@ -98,7 +98,7 @@ def surface_angle(X, Zs, exclude):
 
 
 def layer_profiles(X, Z, phi, U, W, U0, W0, alpha, x_origin, z_origin, c0, phi_c,
-                   depth_fraction=0.1, n_x=41, dz=None):
+                   depth_fraction=0.1, n_x=41, dz=None, hdot=0.0):
     """Depth-integrated layer quantities along the tilted line (section 2.2, figure 13).
 
     Tilted frame at ``alpha`` through (x_origin, z_origin): x downslope, z normal. On each
@@ -107,7 +107,10 @@ def layer_profiles(X, Z, phi, U, W, U0, W0, alpha, x_origin, z_origin, c0, phi_c
     depth below z~ where |V - V0| falls below ``depth_fraction`` of its maximum over the
     whole window (so h -> 0 where the layer stops); then h = z~ - z_base,
     q = integral (phi / c0) u dz and k = integral (phi / c0) u^2 / 2 dz with u the
-    downslope component of V - V0. Returns x (m), h, q (m^2/s), k (m^3/s^2), z~ (m).
+    downslope component of V - V0. Also q_flux: the same integral of the total downslope
+    velocity in the frame descending at ``hdot`` (no deep flow subtracted), the layer's
+    discharge from the flux itself, the DEM analogue of q = -psi0 (2.31). Returns x (m), h, q
+    (m^2/s), q_flux, k (m^3/s^2), z~ (m).
     """
     X, Z = np.asarray(X), np.asarray(Z)
     ca, sa = np.cos(alpha), np.sin(alpha)
@@ -127,9 +130,11 @@ def layer_profiles(X, Z, phi, U, W, U0, W0, alpha, x_origin, z_origin, c0, phi_c
     du = np.nan_to_num(sample(U) - sample(U0))
     dw = np.nan_to_num(sample(W) - sample(W0))
     u = du * ca - dw * sa
+    ut = np.nan_to_num(sample(U)) * ca - (np.nan_to_num(sample(W)) - hdot) * sa
     rel = np.hypot(du, dw)
     h = np.zeros(n_x)
     q = np.zeros(n_x)
+    qf = np.zeros(n_x)
     k = np.zeros(n_x)
     zsurf = np.full(n_x, np.nan)
     inside = ph >= phi_c
@@ -150,27 +155,7 @@ def layer_profiles(X, Z, phi, U, W, U0, W0, alpha, x_origin, z_origin, c0, phi_c
         seg = slice(base, len(zs))
         wgt = ph[i, seg] / c0
         q[i] = np.trapezoid(wgt * u[i, seg], zs[seg])
+        qf[i] = np.trapezoid(wgt * ut[i, seg], zs[seg])
         k[i] = np.trapezoid(wgt * 0.5 * u[i, seg] ** 2, zs[seg])
-    return {"x": xs, "h": h, "q": q, "k": k, "zsurf": zsurf, "peak_speed": peak}
+    return {"x": xs, "h": h, "q": q, "q_flux": qf, "k": k, "zsurf": zsurf, "peak_speed": peak}
 
-
-def layer_discharge_from_flux(X, Z, phi, U, alpha, x_origin, z_origin, c0, n_x=41, stations=None):
-    """The avalanching layer's discharge q(x) from the solid flux alone, the DEM analogue
-    of (2.31) with no deep flow subtracted: in the frame descending with the surface the
-    flow is steady, no grain crosses the free surface, so the solid flux (phi / c0) U through
-    the vertical segment from the tilted line up to the surface is the discharge above the
-    line, q(X) = integral over Z > Z_line(X) of (phi / c0) U dZ. The tilted line passes
-    through (x_origin, z_origin) at ``alpha`` (downslope towards +X). Cells are cut by the
-    line in proportion; cells without data count as empty. Returns x (the downslope
-    coordinate from the origin, m) and q (m^2/s) at ``n_x`` stations (or at ``stations``,
-    downslope coordinates; NaN beyond the grid)."""
-    X, Z = np.asarray(X, float), np.asarray(Z, float)
-    dz = np.diff(Z).mean()
-    ze = np.concatenate([[Z[0] - dz / 2], 0.5 * (Z[1:] + Z[:-1]), [Z[-1] + dz / 2]])
-    flux = _zero_nan(np.asarray(phi, float) * np.asarray(U, float)) / c0
-    zl = z_origin - (X - x_origin) * np.tan(alpha)        # the line's height in each column
-    frac = np.clip((ze[1:, None] - zl[None, :]) / np.diff(ze)[:, None], 0.0, 1.0)
-    qcol = np.sum(flux * frac * np.diff(ze)[:, None], axis=0)
-    x = (X - x_origin) / np.cos(alpha)
-    xs = np.linspace(x.min(), x.max(), n_x) if stations is None else np.asarray(stations, float)
-    return xs, np.interp(xs, x, qcol, left=np.nan, right=np.nan)

@@ -240,7 +240,7 @@ def fit_run(run_dir, z_min=None) -> dict:
         "I_max": scales.max_inertia_number(Q, B, D, av["mu_w"], av["mu0"], av["chi"], c0),
         "nrms_q": nrms(np.concatenate(qm), np.concatenate(qd)),
         "nrms_k": nrms(np.concatenate(km), np.concatenate(kd)),
-        # the DEM q from the solid flux above the tilted line (no deep flow subtracted)
+        # the DEM q from the total downslope flux over the layer (no deep flow subtracted)
         "nrms_q_flux": (nrms(np.concatenate(qm), np.concatenate([w["q_flux"] for w in use]))
                         if all("q_flux" in w for w in use) else float("nan")),
         "H_windows": [float(w["attrs"]["H"]) for w in use],

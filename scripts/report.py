@@ -252,7 +252,7 @@ def fig_qk(F, fit, av, out):
     for c, w in zip(colors, wins):
         H = float(w["attrs"]["H"])
         axes[0].plot(w["x"] * 1e3, w["q"] * 1e6, "o", color=c, ms=3)
-        if "q_flux" in w:   # from the solid flux above the tilted line, no V0 subtracted
+        if "q_flux" in w:   # the total flux over the layer, no V0 subtracted
             axes[0].plot(w["x"] * 1e3, w["q_flux"] * 1e6, "^", mfc="none", color=c, ms=3)
         axes[1].plot(w["x"] * 1e3, w["k"] * 1e6, "o", color=c, ms=3)
         if _solvable(m, H, fit["L"]):
@@ -383,7 +383,7 @@ def write_index(out_dir, fit, figs):
             ("Q^ (2.35), I_max (3.3)", f"{av['Qhat']:.3f}, {av['I_max']:.3f}"),
             ("chi fitted to k(x) (for comparison)", f"{av['chi_fitted']:.3g}"),
             ("NRMS q, k", f"{av['nrms_q']:.3f}, {av['nrms_k']:.3f}"),
-            ("NRMS q from the solid flux above the tilted line (no V0)", f"{av.get('nrms_q_flux', float('nan')):.3f}"),
+            ("NRMS q from the total flux over the layer (no V0 subtracted)", f"{av.get('nrms_q_flux', float('nan')):.3f}"),
         ]
         st = av.get("stationarity")
         if st:

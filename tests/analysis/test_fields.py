@@ -114,7 +114,9 @@ def test_layer_profiles_of_a_synthetic_layer():
     u = np.where(eta <= 1, ub * f(np.clip(eta, 0, 1)), 0.0)
     U0, W0 = np.zeros_like(XX), np.full_like(XX, w0)
     U, W = U0 + u * ca, W0 - u * sa
-    p = fl.layer_profiles(X, Z, phi, U, W, U0, W0, a, -L / 2, 0.0, c0, 0.5 * c0)
+    # the deep flow descends with the surface (W0 = Hdot): in the descending frame the
+    # total downslope velocity is the layer's own, so q_flux (no V0 subtracted) equals q
+    p = fl.layer_profiles(X, Z, phi, U, W, U0, W0, a, -L / 2, 0.0, c0, 0.5 * c0, hdot=w0)
     eb = brentq(lambda e: f(e) - 0.1 * 7 / 3, 0.01, 1.0)
     mid = np.abs(p["x"]) < 0.3 * L / ca          # clear of the walls
     # the peak sits at the surface, which the sampled points reach only to within dz/4
@@ -124,29 +126,6 @@ def test_layer_profiles_of_a_synthetic_layer():
     q_ref = ub * h * quad(f, 0, eb)[0]
     k_ref = 0.5 * ub ** 2 * h * quad(lambda e: f(e) ** 2, 0, eb)[0]
     assert np.allclose(p["q"][mid], q_ref, rtol=0.03)
+    assert np.allclose(p["q_flux"][mid], q_ref, rtol=0.03)
     assert np.allclose(p["k"][mid], k_ref, rtol=0.03)
 
-
-def test_layer_discharge_from_the_solid_flux():
-    # a layer of uniform solid fraction c0 and depth h (normal to the line) over a static
-    # bed, moving downslope with the plug speed V; the horizontal flux through a vertical
-    # section above the line is V cos(a) c0 x (vertical thickness h / cos a) = V h per c0:
-    # q = V h exactly, at every station, whatever the angle (steady, no flux through the
-    # surface). The bed below the line moves too (a deep flow): it must not count.
-    from analysis.fields import layer_discharge_from_flux
-    a, h, V, c0 = np.radians(24.0), 0.004, 0.05, 0.57
-    X = np.linspace(-0.029875, -0.000125, 120)          # cells of 0.25 mm
-    Z = np.linspace(-0.019875, 0.019875, 160)
-    XX, ZZ = np.meshgrid(X, Z)
-    zline = -(XX + 0.015) * np.tan(a)                   # through (-L/2, 0)
-    above = (ZZ >= zline) & (ZZ <= zline + h / np.cos(a))
-    below = ZZ < zline
-    phi = np.where(above | below, c0, 0.0)
-    # the deep flow below the line moves at a tenth of the layer's speed and must not count
-    U = np.where(above, V * np.cos(a), np.where(below, 0.1 * V, 0.0))
-    x, q = layer_discharge_from_flux(X, Z, phi, U, a, -0.015, 0.0, c0)
-    # the step profile is resolved to half a cell at each edge of a layer 4.4 mm thick
-    # (vertically): q is V h to 2 x 0.125 / 4.4 = 6 %, the deep flow's leak through the
-    # cut cells below 0.5 %
-    inner = np.abs(x) < 0.01
-    assert np.allclose(q[inner], V * h, rtol=0.06)
