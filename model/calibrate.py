@@ -225,7 +225,7 @@ INSTRUMENT_SE_FACTOR = 2.0
 
 
 def _scale_errors(fit, factor):
-    if fit is not None and factor != 1.0:
+    if factor != 1.0:
         for k in ("K_se", "K_se_rows", "K_se_bootstrap", "Z0_se"):
             if k in fit:
                 fit[k] = fit[k] * factor
@@ -251,8 +251,8 @@ def fit_deep_flow(Z, j, j_se, L, z_min, min_frames=None, row_frames=None, boot=N
                          "K with an error, 6 for the halves); lower z_min or give a deeper run")
     Zr, jr, sr = Z[ok], j[ok], s[ok]
     br = None if boot is None else np.asarray(boot, float)[ok]
-    origin = fit_rows(Zr, jr, sr, L, boot=br)
-    virtual = fit_rows(Zr, jr, sr, L, virtual_origin=True, boot=br)
+    origin = _scale_errors(fit_rows(Zr, jr, sr, L, boot=br), se_factor)
+    virtual = _scale_errors(fit_rows(Zr, jr, sr, L, virtual_origin=True, boot=br), se_factor)
     out = {"rows": ok, "z_min": float(z_min), "origin": origin, "virtual_origin": virtual,
            "trend_flag": bool(abs(origin["residual_trend"]) > 2 * origin["residual_trend_se"]),
            "lower": None, "upper": None, "halves_differ_by": float("nan"),
@@ -260,18 +260,13 @@ def fit_deep_flow(Z, j, j_se, L, z_min, min_frames=None, row_frames=None, boot=N
     if n >= 6:   # halves of >= 3 rows each, and sliding windows
         med = np.median(Zr)
         lo, hi = Zr <= med, Zr > med
-        lower = fit_rows(Zr[lo], jr[lo], sr[lo], L, boot=None if br is None else br[lo])
-        upper = fit_rows(Zr[hi], jr[hi], sr[hi], L, boot=None if br is None else br[hi])
+        lower = _scale_errors(fit_rows(Zr[lo], jr[lo], sr[lo], L, boot=None if br is None else br[lo]), se_factor)
+        upper = _scale_errors(fit_rows(Zr[hi], jr[hi], sr[hi], L, boot=None if br is None else br[hi]), se_factor)
         diff = upper["K"] - lower["K"]
         diff_se = float(np.hypot(upper["K_se"], lower["K_se"]))
+        local = local_K(Zr, jr, sr, L, window=max(3, min(7, n // 3)))
+        local["K_se"] = local["K_se"] * se_factor
         out.update(lower=lower, upper=upper, halves_differ_by=float(diff), halves_differ_se=diff_se,
-                   local=local_K(Zr, jr, sr, L, window=max(3, min(7, n // 3))))
-    for key in ("origin", "virtual_origin", "lower", "upper"):
-        _scale_errors(out[key], se_factor)
-    if out["local"] is not None:
-        out["local"]["K_se"] = out["local"]["K_se"] * se_factor
-    if out["lower"] is not None:
-        out["halves_differ_se"] = float(np.hypot(out["upper"]["K_se"], out["lower"]["K_se"]))
-        out["halves_agree"] = bool(abs(out["halves_differ_by"]) <= 2 * out["halves_differ_se"])
+                   halves_agree=bool(abs(diff) <= 2 * diff_se), local=local)
     out["se_factor"] = float(se_factor)
     return out

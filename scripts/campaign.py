@@ -267,13 +267,9 @@ def main(argv=None):
     # sqrt(chi^2/dof) when that exceeds 1)
     affine = None
     if len(np.unique(B)) >= 2 and len(fits) >= 3:
-        A = np.column_stack([np.ones_like(B), B]) / Kse[:, None]
-        p_, *_ = np.linalg.lstsq(A, K / Kse, rcond=None)
-        chi2 = float(np.sum((K / Kse - A @ p_) ** 2))
-        cov = np.linalg.inv(A.T @ A) * max(1.0, chi2 / max(len(K) - 2, 1))
-        affine = {"K0": float(p_[0]), "K0_stderr": float(np.sqrt(cov[0, 0])),
-                  "lambda": float(p_[1]), "lambda_stderr": float(np.sqrt(cov[1, 1])),
-                  "chi2_dof": chi2 / max(len(K) - 2, 1)}
+        f = ladder.weighted_linear_fit(np.column_stack([np.ones_like(B), B]), K, Kse)
+        affine = {"K0": f["p"][0], "K0_stderr": f["se"][0], "lambda": f["p"][1],
+                  "lambda_stderr": f["se"][1], "chi2_dof": f["chi2_dof"]}
         summary["affine_K0_plus_lambda_B"] = affine
     figs = []
     # figure 9: K against B; and K against D at fixed B

@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 from scipy.optimize import minimize_scalar
 
-from scripts.silo_io import ROOT, atomic_json, load_run, nrms, windows
+from scripts.silo_io import ROOT, atomic_json, layer_cells, load_run, nrms, wall_slip_speed, windows
 
 from model import avalanche, calibrate, kinematic, scales  # noqa: E402
 
@@ -277,10 +277,9 @@ def layer_rheology(F, rho_s, D, L, cal=None) -> dict | None:
         X, Z = F["surface"]["X"], F["surface"]["Zrel"]
         dz, dx = np.gradient(ut, Z, X)
         rate = np.abs(sa * dx + ca * dz)
-        ds = w["dspeed"]
         xx = np.broadcast_to(X[None, :], ut.shape)
         with np.errstate(invalid="ignore", divide="ignore"):
-            m = ((ds > 0.1 * np.nanmax(ds)) & (w["phi"] > 0.3) & (snn > 0) & np.isfinite(stn)
+            m = (layer_cells(w) & (snn > 0) & np.isfinite(stn)
                  & np.isfinite(rate) & (xx > -L + 2 * D) & (xx < -2 * D))
             I = rate * D / np.sqrt(snn / rho_s)
             mu = np.abs(stn) / snn
@@ -347,7 +346,7 @@ def wall_friction_summary(F, mu_w_assumed) -> dict | None:
     mu, sn = deep["wall_mu"], deep["wall_sn"]
     ok = np.isfinite(mu) & (sn > 0)
     out = {"assumed": float(mu_w_assumed), "deep": _quartiles(mu[ok])}
-    slip = deep["front"]["speed"] if "front" in deep and "speed" in deep["front"] else deep["speed"]
+    slip = wall_slip_speed(deep)
     okb = ok & np.isfinite(slip) & (slip > 0)
     if okb.sum() >= 20:
         edges = np.percentile(slip[okb], np.linspace(0, 100, 7))
@@ -358,10 +357,7 @@ def wall_friction_summary(F, mu_w_assumed) -> dict | None:
     for w in windows(F):
         if "wall_mu" not in w:
             continue
-        ds = w.get("dspeed")
-        if ds is None or not np.isfinite(ds).any():
-            continue
-        m = (ds > 0.1 * np.nanmax(ds)) & (w["phi"] > 0.3) & np.isfinite(w["wall_mu"]) & (w["wall_sn"] > 0)
+        m = layer_cells(w) & np.isfinite(w["wall_mu"]) & (w["wall_sn"] > 0)
         layer.append(w["wall_mu"][m])
     if layer:
         out["layer"] = _quartiles(np.concatenate(layer))

@@ -26,7 +26,7 @@ import numpy as np  # noqa: E402
 from analysis import coarse_grain as cg  # noqa: E402
 from analysis import dumps as dmp  # noqa: E402
 from scripts.fit import deep_verdict, row_current  # noqa: E402
-from scripts.silo_io import atomic_json, load_fields, save_figure  # noqa: E402
+from scripts.silo_io import atomic_json, save_figure  # noqa: E402
 
 WIDTHS = (0.25, 0.5, 1.0)
 
@@ -45,10 +45,9 @@ def plateau(run_dir: Path, widths=WIDTHS, quiet=True) -> dict:
             if not quiet:
                 print(f"[plateau] width {w:g} D", flush=True)
             h5 = Path(tmp) / f"w{w:g}.h5"
-            cg.coarse_grain(info, str(run_dir / "dumps" / "dump.*.bin"), h5, width=w * D,
-                            quiet=quiet, outflow=str(run_dir / "outflow.txt"), run_info=run_info)
-            F = load_fields(h5)
-            at, deep = F["attrs"], F["deep"]
+            res = cg.coarse_grain(info, str(run_dir / "dumps" / "dump.*.bin"), h5, width=w * D,
+                                  quiet=quiet, outflow=str(run_dir / "outflow.txt"), run_info=run_info)
+            at, deep = res["attrs"], res["deep"]
             v = deep_verdict(deep, at["Q"], L, b, D)
             j = row_current(deep, at["Q"])
             if heights is None:   # three heights of the first width's rows: low, middle, top

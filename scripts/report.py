@@ -22,7 +22,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from dem_cases.atomic import atomic_write
-from scripts.silo_io import atomic_json, load_json_output, load_run, replace_dir, save_figure, windows  # noqa: E402
+from scripts.silo_io import (atomic_json, layer_cells, load_json_output, load_run,  # noqa: E402
+                              replace_dir, save_figure, wall_slip_speed, windows)
 
 from model import avalanche, kinematic  # noqa: E402
 from analysis import fields as afields  # noqa: E402
@@ -36,13 +37,13 @@ def fig_wall_friction(F, fit, out):
     wf = fit["wall_friction_mobilised"]
     deep = F["deep"]
     fig, ax = plt.subplots(figsize=(5.2, 3.6))
-    slip = deep["front"]["speed"] if "front" in deep and "speed" in deep["front"] else deep["speed"]
+    slip = wall_slip_speed(deep)
     ok = np.isfinite(deep["wall_mu"]) & (deep["wall_sn"] > 0) & np.isfinite(slip) & (slip > 0)
     ax.plot(slip[ok] * 1e3, deep["wall_mu"][ok], ".", color="0.6", ms=2, label="deep flow (silo frame)")
     for i, w in enumerate(windows(F)):
         if "wall_mu" not in w or w.get("dspeed") is None or not np.isfinite(w["dspeed"]).any():
             continue
-        m = (w["dspeed"] > 0.1 * np.nanmax(w["dspeed"])) & (w["phi"] > 0.3) & np.isfinite(w["wall_mu"]) & (w["wall_sn"] > 0)
+        m = layer_cells(w) & np.isfinite(w["wall_mu"]) & (w["wall_sn"] > 0)
         ax.plot(w["speed"][m] * 1e3, w["wall_mu"][m], ".", ms=3, label=f"layer, window {i}")
     ax.axhline(wf["assumed"], color="k", ls="--", lw=1, label=f"assumed mu_w = {wf['assumed']:.3f}")
     ax.set_xscale("log")
