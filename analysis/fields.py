@@ -159,3 +159,94 @@ def layer_profiles(X, Z, phi, U, W, U0, W0, alpha, x_origin, z_origin, c0, phi_c
         k[i] = np.trapezoid(wgt * 0.5 * u[i, seg] ** 2, zs[seg])
     return {"x": xs, "h": h, "q": q, "q_flux": qf, "k": k, "zsurf": zsurf, "peak_speed": peak}
 
+
+
+def layer_momentum_balance(X, Z, fields, alpha, x_origin, z_origin, xs, zsurf, h, rho_s, B,
+                           hdot=0.0, g=9.81, dz=None):
+    """The downslope momentum balance of the avalanching layer, every term from the DEM
+    fields of one descent window (the measured analogue of (2.21), of which (2.28) is the
+    closed form).
+
+    Tilted frame at ``alpha`` through (x_origin, z_origin) as in ``layer_profiles``:
+    t = (cos a, -sin a) downslope, n = (sin a, cos a). ``xs``, ``zsurf`` and ``h`` are the
+    layer's stations, surface and depth (``layer_profiles``); the base is n_b = zsurf - h.
+    ``fields`` holds phi, U, W (silo frame; the balance is taken in the frame descending
+    at ``hdot``, where the flow is steady), sigma_xx, sigma_zz, sigma_xz (compressive
+    positive, Pa) and wall_tx, wall_tz (traction of one wall on the grains, Pa).
+
+    Integrating rho phi (u.grad) u_t = -div(sigma).t + rho phi g_t + f_t over the column
+    above the base (no stress and no grains above the surface), per unit gap:
+
+        dM/dx + A_b dn_b/dx = G + F_w + T_b
+
+    with A = rho_s phi u_t^2 + sigma_tt and M = integral of A (momentum flux, its kinetic
+    part M_k), G = rho_s g sin(a) integral phi (gravity), F_w = (2/B) integral of the wall
+    traction along t, T_b = sigma_tn + rho_s phi u_t u_n at the base (the deposit's pull
+    on the layer: negative when it resists). Returns per station (N/m^2): G, F_w, T_b,
+    dM/dx, dMk/dx, the Leibniz term A_b dn_b/dx, the residual R = dM/dx + A_b dn_b/dx -
+    G - F_w - T_b; and at the base sigma_nn, the overburden rho_s g cos(a) integral phi
+    (the weight per unit area the model puts on the base) and the column's solid depth
+    integral phi (m); for the wall closure, the integral over the layer of the wall normal
+    stress (wall_sn, when given) and of the hydrostatic overburden rho_s g cos(a) Phi(n),
+    Phi(n) the solid depth above n (N/m): the model's wall term is -(2 mu_w / B) times the
+    latter. Stations without a layer (h = 0) are NaN."""
+    X, Z = np.asarray(X), np.asarray(Z)
+    xs, zsurf, h = (np.asarray(a, float) for a in (xs, zsurf, h))
+    ca, sa = np.cos(alpha), np.sin(alpha)
+    L = X[-1] - X[0] + (X[1] - X[0])
+    dz = dz or 0.25 * (Z[1] - Z[0])
+    zs = np.arange(-0.5 * L, 0.5 * L + dz, dz)
+    XX = x_origin + xs[:, None] * ca + zs[None, :] * sa
+    ZZ = z_origin - xs[:, None] * sa + zs[None, :] * ca
+    pts = np.stack([ZZ.ravel(), XX.ravel()], axis=1)
+
+    def sample(name):
+        f = RegularGridInterpolator((Z, X), fields[name], bounds_error=False, fill_value=np.nan)
+        return np.nan_to_num(f(pts).reshape(XX.shape))
+    ph = sample("phi")
+    U, Wr = sample("U"), sample("W") - hdot
+    sxx, szz, sxz = sample("sigma_xx"), sample("sigma_zz"), sample("sigma_xz")
+    wtx, wtz = sample("wall_tx"), sample("wall_tz")
+    wsn = sample("wall_sn") if "wall_sn" in fields else np.zeros_like(ph)
+    ut, un = U * ca - Wr * sa, U * sa + Wr * ca
+    stt = sxx * ca * ca - 2 * sxz * ca * sa + szz * sa * sa
+    stn = (sxx - szz) * ca * sa + sxz * (ca * ca - sa * sa)
+    snn = sxx * sa * sa + 2 * sxz * sa * ca + szz * ca * ca
+    kin = rho_s * ph * ut * ut
+    A = kin + stt
+    ft = 2.0 / B * (wtx * ca - wtz * sa)
+    n = len(xs)
+    nb = np.where(h > 0, zsurf - h, np.nan)
+    out = {k: np.full(n, np.nan) for k in ("M", "Mk", "G", "F_w", "T_b", "A_b", "sigma_nn_b",
+                                           "overburden", "solid_depth", "wall_sn_int",
+                                           "overburden_int")}
+    for i in range(n):
+        if not np.isfinite(nb[i]):
+            continue
+        above = zs >= nb[i]
+        zz = np.concatenate([[nb[i]], zs[above]])
+
+        def col(a):
+            return np.concatenate([[np.interp(nb[i], zs, a[i])], a[i, above]])
+        cph = np.trapezoid(col(ph), zz)
+        out["M"][i] = np.trapezoid(col(A), zz)
+        out["Mk"][i] = np.trapezoid(col(kin), zz)
+        out["G"][i] = rho_s * g * sa * cph
+        out["F_w"][i] = np.trapezoid(col(ft), zz)
+        pb = np.interp(nb[i], zs, ph[i])
+        out["T_b"][i] = (np.interp(nb[i], zs, stn[i])
+                         + rho_s * pb * np.interp(nb[i], zs, ut[i]) * np.interp(nb[i], zs, un[i]))
+        out["A_b"][i] = np.interp(nb[i], zs, A[i])
+        out["sigma_nn_b"][i] = np.interp(nb[i], zs, snn[i])
+        out["overburden"][i] = rho_s * g * ca * cph
+        out["solid_depth"][i] = cph
+        cp = col(ph)
+        Phi = cumulative_trapezoid(cp[::-1], -zz[::-1], initial=0.0)[::-1]   # solid depth above
+        out["overburden_int"][i] = rho_s * g * ca * np.trapezoid(Phi, zz)
+        out["wall_sn_int"][i] = np.trapezoid(col(wsn), zz)
+    out["dM_dx"] = np.gradient(out["M"], xs)
+    out["dMk_dx"] = np.gradient(out["Mk"], xs)
+    out["leibniz"] = out["A_b"] * np.gradient(nb, xs)
+    out["residual"] = out["dM_dx"] + out["leibniz"] - out["G"] - out["F_w"] - out["T_b"]
+    out["x"] = xs
+    return out

@@ -21,6 +21,7 @@ from scipy.optimize import minimize_scalar
 
 from scripts.silo_io import ROOT, atomic_json, layer_cells, load_run, nrms, wall_slip_speed, windows
 
+from analysis import fields as fl  # noqa: E402
 from model import avalanche, calibrate, kinematic, scales  # noqa: E402
 
 
@@ -216,6 +217,9 @@ def fit_run(run_dir, z_min=None) -> dict:
         return out
     cal, cal_path = load_calibration(case)
     out["layer_rheology"] = layer_rheology(F, p["grains"]["density"], D, L, cal)
+    mu0_model = cal["mu0"] if cal else mu0
+    mu_w_model = cal.get("mu_w", mu_w) if cal else mu_w
+    out["layer_momentum"] = layer_momentum(F, use, p["grains"]["density"], B, L, D, mu_w_model, mu0_model)
     chi_fit = fit_chi(L, K, Q, B, D, mu_w, mu0, use)
     if cal:
         # the calibrated rheology: the avalanche is then a prediction, chi_fitted a check
@@ -362,6 +366,93 @@ def wall_friction_summary(F, mu_w_assumed) -> dict | None:
     if layer:
         out["layer"] = _quartiles(np.concatenate(layer))
     return out
+
+
+def layer_momentum(F, use, rho_s, B, L, D, mu_w, mu0) -> dict | None:
+    """The layer's downslope momentum balance (2.21) from DEM terms in each descent window
+    used (``analysis.fields.layer_momentum_balance``), over the stations 2 D clear of the
+    side walls (the whole column, base to surface), and each closure of (2.28) tested on
+    its own. Dividing every term by the
+    hydrostatic overburden rho_s g cos(a) Phi on the base (Phi the column's solid depth)
+    splits the measured slope: tan(a) = G / overburden =
+        mu_base r_base    (basal friction: -T_b / sigma_nn,b, times sigma_nn,b / overburden)
+      + wall              (-F_w / overburden: the walls' share)
+      + flux              (momentum-flux gradient and moving base: inertia and sigma_tt)
+      - residual / overburden.
+    The model's closures are mu_base = mu0 with r_base = 1 (a hydrostatic base), and
+    F_w = -(2 mu_w / B) times the overburden integrated over the layer, i.e. a wall normal
+    stress equal to the hydrostatic overburden (ratio 1) mobilising mu_w. Means over the
+    windows with the standard error of the mean across them (the windows are disjoint
+    stretches of the run)."""
+    per = []
+    for w in use:
+        if "sigma_xz" not in w or "h" not in w:
+            continue
+        a = float(w["attrs"]["alpha"])
+        if not np.isfinite(a):
+            continue
+        fields = {k: w[k] for k in ("phi", "U", "W", "sigma_xx", "sigma_zz", "sigma_xz",
+                                    "wall_tx", "wall_tz", "wall_sn")}
+        def balance(h):
+            return fl.layer_momentum_balance(F["surface"]["X"], F["surface"]["Zrel"], fields, a, -L / 2,
+                                             0.0, w["x"], w["zsurf"], h, rho_s, B,
+                                             hdot=float(F["attrs"]["Hdot"]))
+        h = np.asarray(w["h"], float)
+        b = balance(h)
+        xs = np.asarray(w["x"])
+        # stations whose whole column, base to surface, lies 2 D clear of the side walls
+        zsf = np.asarray(w["zsurf"], float)
+        x_top = -L / 2 + xs * math.cos(a) + zsf * math.sin(a)
+        x_base = x_top - h * math.sin(a)
+        with np.errstate(invalid="ignore"):
+            m = ((np.minimum(x_top, x_base) > -L + 2 * D) & (np.maximum(x_top, x_base) < -2 * D)
+                 & np.isfinite(b["residual"]) & (b["overburden"] > 0))
+        if m.sum() < 3:
+            continue
+        # where the base is put matters for the basal friction: the same with the base one
+        # D deeper and one D shallower (stations keeping a layer)
+        mu_shift = []
+        for dh in (D, -D):
+            bs = balance(np.where(h + dh > 0.5 * D, h + dh, 0.0))
+            ms = m & np.isfinite(bs["T_b"]) & (bs["sigma_nn_b"] > 0)
+            mu_shift.append(float(-np.sum(bs["T_b"][ms]) / np.sum(bs["sigma_nn_b"][ms])) if ms.sum() >= 3
+                            else float("nan"))
+        S = {k: float(np.sum(b[k][m])) for k in ("G", "F_w", "T_b", "dM_dx", "dMk_dx", "leibniz",
+                                                    "residual", "sigma_nn_b", "overburden",
+                                                    "wall_sn_int", "overburden_int")}
+        ob = S["overburden"]
+        per.append({
+            "window": int(w["attrs"].get("window", len(per))), "stations": int(m.sum()),
+            "tan_alpha": math.tan(a), "G_over_ob": S["G"] / ob,
+            "mu_base": -S["T_b"] / S["sigma_nn_b"], "r_base": S["sigma_nn_b"] / ob,
+            "mu_base_deeper_by_D": mu_shift[0], "mu_base_shallower_by_D": mu_shift[1],
+            "base_share": -S["T_b"] / ob, "wall_share": -S["F_w"] / ob,
+            "flux_share": (S["dM_dx"] + S["leibniz"]) / ob, "inertia_share": S["dMk_dx"] / ob,
+            "residual_share": S["residual"] / ob, "residual_over_G": S["residual"] / S["G"],
+            "wall_normal_ratio": S["wall_sn_int"] / S["overburden_int"],
+            "wall_mu_mobilised": -S["F_w"] / (2.0 / B * S["wall_sn_int"]) if S["wall_sn_int"] > 0 else float("nan"),
+            "wall_share_model": 2.0 * mu_w / B * S["overburden_int"] / ob,
+            "G_Pa": S["G"] / m.sum(), "F_w_Pa": S["F_w"] / m.sum(), "T_b_Pa": S["T_b"] / m.sum(),
+            "flux_Pa": (S["dM_dx"] + S["leibniz"]) / m.sum(), "residual_Pa": S["residual"] / m.sum(),
+        })
+    if not per:
+        return None
+    keys = [k for k in per[0] if k not in ("window", "stations")]
+    mean = {}
+    for k in keys:
+        v = np.array([p[k] for p in per], float)
+        v = v[np.isfinite(v)]
+        mean[k] = {"mean": float(v.mean()) if v.size else float("nan"),
+                   "se": float(v.std(ddof=1) / math.sqrt(v.size)) if v.size > 1 else float("nan")}
+    # the closure that accounts for the gap between the measured slope and the model's
+    # inertialess slope mu0 + wall_share_model: each term's departure from its closure
+    gaps = {"base": mean["base_share"]["mean"] - mu0,
+            "wall": mean["wall_share"]["mean"] - mean["wall_share_model"]["mean"],
+            "flux": mean["flux_share"]["mean"], "residual": -mean["residual_share"]["mean"]}
+    return {"windows": per, "mean": mean, "mu0_model": mu0, "mu_w_model": mu_w,
+            "slope_model_inertialess": mu0 + mean["wall_share_model"]["mean"],
+            "slope_measured": mean["tan_alpha"]["mean"], "closure_gaps": gaps,
+            "largest_gap": max(gaps, key=lambda k: abs(gaps[k]))}
 
 
 def main(argv=None):

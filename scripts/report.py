@@ -55,6 +55,75 @@ def fig_wall_friction(F, fit, out):
     save_figure(fig, out)
 
 
+def fig_layer_momentum(fit, out):
+    """The layer's downslope momentum balance per descent window (left): the measured slope
+    tan(alpha) split into what the base, the walls and the momentum-flux gradient carry
+    (stacked, with the residual), beside the model's closures at the measured depth (base
+    mu0, walls 2 mu_w / B x overburden). Right: each closure's measured value per window
+    against the model's."""
+    lm = fit["layer_momentum"]
+    per = lm["windows"]
+    fig, (ax, bx) = plt.subplots(1, 2, figsize=(9.5, 3.8))
+    i = np.arange(len(per))
+    base = np.array([p["base_share"] for p in per])
+    wall = np.array([p["wall_share"] for p in per])
+    flux = np.array([p["flux_share"] for p in per])
+    res = -np.array([p["residual_share"] for p in per])
+    wd = 0.38
+    ax.bar(i - wd / 2, base, wd, color="tab:brown", label="base  -T_b")
+    ax.bar(i - wd / 2, wall, wd, bottom=base, color="tab:blue", label="walls  -F_w")
+    ax.bar(i - wd / 2, flux, wd, bottom=base + wall, color="tab:green", label="d/dx of momentum flux")
+    ax.bar(i - wd / 2, res, wd, bottom=base + wall + flux, color="0.6", label="-residual")
+    ax.plot(i - wd / 2, [p["tan_alpha"] for p in per], "k_", ms=18, mew=2, label="measured tan(alpha)")
+    ax.bar(i + wd / 2, lm["mu0_model"], wd, color="tab:brown", alpha=0.45, hatch="//", label="model: mu0")
+    ax.bar(i + wd / 2, [p["wall_share_model"] for p in per], wd, bottom=lm["mu0_model"], color="tab:blue",
+           alpha=0.45, hatch="//", label="model: 2 mu_w/B x overburden")
+    ax.axhline(0, color="k", lw=0.6)
+    ax.set_xticks(i, [f"w{p['window']}" for p in per])
+    ax.set_ylabel("share of the slope (per unit overburden)")
+    ax.set_title("Layer momentum: DEM (solid) vs model closures (hatched)")
+    ax.legend(fontsize=6, loc="upper left")
+    for key, lab, ref, c in (("mu_base", "basal friction -T_b / sigma_nn", lm["mu0_model"], "tab:brown"),
+                             ("wall_mu_mobilised", "wall friction along the slope", lm["mu_w_model"], "tab:blue"),
+                             ("wall_normal_ratio", "wall normal stress / overburden", 1.0, "tab:purple"),
+                             ("r_base", "basal sigma_nn / overburden", 1.0, "tab:orange")):
+        bx.plot(i, [p[key] for p in per], "o-", color=c, ms=4, label=f"{lab} (model {ref:.2f})")
+        bx.axhline(ref, color=c, ls="--", lw=0.8)
+    bx.set_xticks(i, [f"w{p['window']}" for p in per])
+    bx.set_ylabel("measured (dashed: model)")
+    bx.set_title("Each closure on its own")
+    bx.legend(fontsize=6)
+    save_figure(fig, out)
+
+
+def _momentum_rows(lm):
+    if not lm:
+        return []
+    m = lm["mean"]
+
+    def v(k, f=".3f"):
+        return f"{m[k]['mean']:{f}} +- {m[k]['se']:{f}}"
+    gaps = lm["closure_gaps"]
+    names = {"base": "basal friction", "wall": "wall friction", "flux": "momentum-flux gradient (absent from the model)",
+             "residual": "residual"}
+    return [
+        ("layer momentum balance: residual / gravity (mean +- s.e. over windows)", v("residual_over_G")),
+        ("measured slope tan(alpha) = base + walls + flux - residual",
+         f"{v('tan_alpha')} = {v('base_share')} + {v('wall_share')} + {v('flux_share')} "
+         f"- {m['residual_share']['mean']:.3f}"),
+        ("basal friction -T_b / sigma_nn (model mu0)", f"{v('mu_base')} (model {lm['mu0_model']:.3f}); "
+         f"base one D deeper / shallower: {m['mu_base_deeper_by_D']['mean']:.3f} / {m['mu_base_shallower_by_D']['mean']:.3f}"),
+        ("basal sigma_nn / hydrostatic overburden (model 1)", v("r_base")),
+        ("walls: share of the slope (model at the measured depth)", f"{v('wall_share')} ({v('wall_share_model')})"),
+        ("walls: friction mobilised along the slope (model mu_w)", f"{v('wall_mu_mobilised')} ({lm['mu_w_model']:.3f})"),
+        ("walls: normal stress / hydrostatic overburden (model 1)", v("wall_normal_ratio")),
+        ("inertia: kinetic momentum-flux gradient share", v("inertia_share", ".4f")),
+        ("closure departing most from the model (share of the slope)",
+         f"{names[lm['largest_gap']]}: {gaps[lm['largest_gap']]:+.3f}; all: "
+         + ", ".join(f"{k} {g:+.3f}" for k, g in gaps.items())),
+    ]
+
+
 def fig_layer_rheology(fit, out):
     """mu against I inside the avalanching layer, with the calibration's mu(I)."""
     lr = fit["layer_rheology"]
@@ -295,6 +364,11 @@ def fig_depth(F, fit, av, out):
 
 
 CAPTIONS = {
+    "layer_momentum.png": "The avalanching layer's downslope momentum balance from DEM terms "
+                          "(stress, wall forces, momentum flux; analysis.fields.layer_momentum_balance), "
+                          "per descent window: the measured slope split into what the base, the walls "
+                          "and the gradient of the momentum flux carry, beside the model's closures (2.28) "
+                          "at the measured depth; right, each closure measured against the model's value.",
     "layer_mu_I.png": "Local friction coefficient against the inertia number inside the avalanching "
                       "layer, from the coarse-grained stress on planes along the measured surface and "
                       "the shear rate normal to them, with the mu(I) of the chute calibration (the "
@@ -402,6 +476,7 @@ def write_index(out_dir, fit, figs):
                          f" vs {av['chi_fitted']:.3g}; the model curves use the prediction (no fitted parameter)"))
     else:
         rows.append(("avalanche comparison", html.escape(av.get("status", "not run"))))
+    rows += _momentum_rows(fit.get("layer_momentum"))
     table = "\n".join(f"<tr><th>{html.escape(a)}</th><td>{b}</td></tr>" for a, b in rows)
     body = "\n".join(f'<figure><img src="{f}" alt="{f}"><figcaption>{html.escape(CAPTIONS[f])}'
                      f"</figcaption></figure>" for f in figs)
@@ -444,6 +519,9 @@ def report(run_dir):
     if fit.get("wall_friction_mobilised"):
         fig_wall_friction(F, fit, out / "wall_friction.png")
         figs.append("wall_friction.png")
+    if fit.get("layer_momentum"):
+        fig_layer_momentum(fit, out / "layer_momentum.png")
+        figs.append("layer_momentum.png")
     summary = {k: v for k, v in fit.items() if not isinstance(v, list) and k != "layer_rheology"}
     if fit.get("layer_rheology"):
         summary["layer_rheology_by_I"] = fit["layer_rheology"]["by_I"]

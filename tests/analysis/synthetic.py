@@ -114,3 +114,44 @@ def case_info(L=0.03, B=0.005, D=0.001, zf=-0.003, dt=1e-4, transient=0.0, orifi
                        "contact": {"wall_friction": 0.2327},
                        "drain": {"transient_widths": transient}},
             "derived": {"timestep": dt}, "toml": ""}
+
+
+def silo_stress(stt, stn, snn, a):
+    """Silo-frame (x, z) components of a stress given in the tilted frame t = (cos a,
+    -sin a), n = (sin a, cos a)."""
+    ca, sa = np.cos(a), np.sin(a)
+    sxx = stt * ca * ca + 2 * stn * ca * sa + snn * sa * sa
+    szz = stt * sa * sa - 2 * stn * ca * sa + snn * ca * ca
+    sxz = -stt * ca * sa + stn * (ca * ca - sa * sa) + snn * ca * sa
+    return sxx, szz, sxz
+
+
+def window_grid(L, n=80):
+    c = 0.5 * L / n
+    return (np.linspace(-L + c, -c, n), np.linspace(-0.6 * L + 1.6 * c, 0.4 * L - 1.6 * c, n))
+
+
+def sliding_layer(L, a, rho, B, phi0, delta, h, c, u0, wall_normal=0.8, g=9.81):
+    """Window fields (grid X, Zrel) of a layer sliding down a bed at angle ``a``, uniform
+    along the slope and in exact equilibrium: solid fraction phi0 below the surface (a
+    linear ramp over ``delta``), downslope velocity u0 (1 - d/h)^2 at depth d, a wall
+    force per unit volume f_t = -c d (wall traction f B / 2), the shear stress that
+    balances gravity and walls at every depth, sigma_tn(d) = -(rho g sin a Phi(d) -
+    c d^2 / 2) with Phi(d) the solid depth above, sigma_nn = rho g cos a Phi(d),
+    sigma_tt = 0.7 sigma_nn, and a wall normal stress ``wall_normal`` x sigma_nn. The
+    surface passes through (-L/2, 0)."""
+    ca, sa = np.cos(a), np.sin(a)
+    X, Z = window_grid(L)
+    XX, ZZ = np.meshgrid(X, Z)
+    n = (XX + L / 2) * sa + ZZ * ca
+    d = np.clip(-n, 0, None)
+    phi = phi0 * np.clip(d / delta, 0, 1)
+    Phi = phi0 * np.where(d < delta, d ** 2 / (2 * delta), d - delta / 2)
+    snn = rho * g * ca * Phi
+    stn = -(rho * g * sa * Phi - c * d ** 2 / 2)
+    sxx, szz, sxz = silo_stress(0.7 * snn, stn, snn, a)
+    ut = u0 * np.clip(1 - d / h, 0, 1) ** 2
+    ft = -c * d
+    return X, Z, {"phi": phi, "U": ut * ca, "W": -ut * sa, "sigma_xx": sxx, "sigma_zz": szz,
+                  "sigma_xz": sxz, "wall_tx": ft * B / 2 * ca, "wall_tz": -ft * B / 2 * sa,
+                  "wall_sn": wall_normal * snn}

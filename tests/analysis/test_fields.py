@@ -7,6 +7,7 @@ import pytest
 
 from analysis import fields as fl
 from analysis.grid import Accumulator, Grid
+from tests.analysis.synthetic import sliding_layer, window_grid
 
 
 def test_free_surface_of_a_tilted_smooth_interface():
@@ -129,3 +130,73 @@ def test_layer_profiles_of_a_synthetic_layer():
     assert np.allclose(p["q_flux"][mid], q_ref, rtol=0.03)
     assert np.allclose(p["k"][mid], k_ref, rtol=0.03)
 
+
+
+def test_layer_momentum_balance_of_a_uniform_sliding_layer():
+    """A layer sliding down a bed, uniform along the slope, in exact equilibrium: solid
+    fraction phi0 below the surface (a linear ramp over delta at the surface), downslope
+    velocity u(d) growing towards the surface, a wall traction growing with depth d,
+    f_t = -c d, and the shear stress that balances gravity and walls at every depth,
+    sigma_tn(d) = -(rho g sin a Phi(d) - c d^2 / 2), Phi(d) = integral of phi. Closed forms:
+    G = rho g sin a Phi(h), F_w = -c h^2 / 2, T_b = -(G + F_w), no momentum-flux gradient,
+    residual 0, and sigma_nn at the base = rho g cos a Phi(h). Linear interpolation of these
+    piecewise-polynomial fields on a 0.375 mm grid leaves under 1 % of G (the quadratic
+    terms' interpolation error is O(dx^2 / h^2))."""
+    L, a, rho, B = 0.03, math.radians(24.0), 2500.0, 0.005
+    phi0, delta, h, c, u0 = 0.6, 0.002, 0.006, 2.0e5, 0.05
+    ca, sa, g = math.cos(a), math.sin(a), 9.81
+    X, Z, fields = sliding_layer(L, a, rho, B, phi0, delta, h, c, u0, wall_normal=0.8)
+    xs = np.linspace(-0.3, 0.3, 25) * L
+    b = fl.layer_momentum_balance(X, Z, fields, a, -L / 2, 0.0, xs, np.zeros_like(xs),
+                                  np.full_like(xs, h), rho, B)
+    Ph = phi0 * (h - delta / 2)
+    G = rho * g * sa * Ph
+    assert np.allclose(b["G"], G, rtol=0.01)
+    assert np.allclose(b["F_w"], -c * h ** 2 / 2, rtol=0.01)
+    assert np.allclose(b["T_b"], -(G - c * h ** 2 / 2), rtol=0.01)
+    assert np.abs(b["residual"]).max() < 0.01 * G
+    assert np.abs(b["dMk_dx"]).max() < 0.01 * G
+    assert np.allclose(b["sigma_nn_b"], rho * g * ca * Ph, rtol=0.01)
+    assert np.allclose(b["overburden"], rho * g * ca * Ph, rtol=0.01)
+    # kinetic momentum flux: rho phi0 u0^2 integral (1 - d/h)^4 dd over the ramped column
+    from scipy.integrate import quad
+    Mk = rho * quad(lambda s: phi0 * min(s / delta, 1) * u0 ** 2 * (1 - s / h) ** 4, 0, h)[0]
+    assert np.allclose(b["Mk"], Mk, rtol=0.02)
+    # the hydrostatic overburden integrated over the layer, rho g cos a int_0^h Phi(d) dd,
+    # and the wall normal stress set to 0.8 of it
+    ob = rho * g * ca * phi0 * (delta ** 2 / 6 + (h ** 2 - delta ** 2) / 2 - delta / 2 * (h - delta))
+    assert np.allclose(b["overburden_int"], ob, rtol=0.01)
+    assert np.allclose(b["wall_sn_int"], 0.8 * ob, rtol=0.01)
+
+
+def test_layer_momentum_balance_of_a_static_wedge_in_a_tilted_frame():
+    """A static pile whose surface (slope beta) is not parallel to the frame (alpha), with a
+    varying layer depth h(x): lithostatic isotropic stress p = rho g integral of phi down
+    the vertical, held by a horizontal wall force f_x = rho g phi dZs/dX. The momentum-flux
+    gradient and the Leibniz term of the moving base are then both non-zero and must add
+    up to G + F_w = rho g Phi (sin a - cos a tan beta) with T_b = 0 (isotropic stress has
+    no shear); residual under 1.5 % of |G| (interpolation of the ramped fields, and the
+    centred differences along x of M and n_b)."""
+    L, rho, B = 0.03, 2500.0, 0.005
+    a, beta = math.radians(25.0), math.radians(18.0)
+    phi0, delta, g = 0.6, 0.002, 9.81
+    ca, sa, tb = math.cos(a), math.sin(a), math.tan(beta)
+    X, Z = window_grid(L)
+    XX, ZZ = np.meshgrid(X, Z)
+    dv = np.clip(-tb * (XX + L / 2) - ZZ, 0, None)   # vertical depth below Zs = -tan b (X + L/2)
+    phi = phi0 * np.clip(dv / delta, 0, 1)
+    p = rho * g * phi0 * np.where(dv < delta, dv ** 2 / (2 * delta), dv - delta / 2)
+    fx = rho * g * phi * (-tb)
+    zero = np.zeros_like(XX)
+    fields = {"phi": phi, "U": zero, "W": zero, "sigma_xx": p, "sigma_zz": p, "sigma_xz": zero,
+              "wall_tx": fx * B / 2, "wall_tz": zero}
+    xs = np.linspace(-0.3, 0.3, 41) * L
+    zsurf = xs * math.tan(a - beta)
+    h = 0.006 * (1 + 0.4 * xs / xs.max())
+    b = fl.layer_momentum_balance(X, Z, fields, a, -L / 2, 0.0, xs, zsurf, h, rho, B)
+    G = b["G"]
+    assert np.allclose(b["F_w"], -ca * tb / sa * G, rtol=0.01)
+    assert np.abs(b["T_b"]).max() < 1e-9 * G.max()
+    inner = slice(1, -1)                          # one-sided differences at the ends
+    assert np.abs(b["leibniz"][inner]).min() > 0.05 * G.max()   # the term is really exercised
+    assert np.abs(b["residual"][inner]).max() < 0.015 * G.max()
