@@ -17,7 +17,7 @@ ANALYSIS_SRC := $(wildcard analysis/*.py)
 RENDER_SRC   := dem_cases/case.py dem_cases/render.py dem_cases/template/in.silo.tmpl
 CALIBRATIONS := $(wildcard dem_cases/calibration/*.json)
 
-.PHONY: help deps liggghts venv demo run render plateau estimate publish reference coarse-grain fit report campaign calibrate test test-slurm bench figures clean-case
+.PHONY: help deps liggghts venv demo run render plateau estimate publish refit-reference reference coarse-grain fit report campaign calibrate test test-slurm bench figures clean-case
 .SECONDARY:
 .DELETE_ON_ERROR:
 
@@ -30,6 +30,7 @@ help:  ## list the targets
 	@echo "make plateau CASE=name    K, Q and J_max at kernel widths D/4, D/2, D (into the report)"
 	@echo "make campaign             every campaign case and reports/campaign/ (or make -j2 campaign NP=1)"
 	@echo "make publish CASE=name    copy a finished run's compact outputs to reference/<case>"
+	@echo "make refit-reference      redo every published case's fit and report from its fields.h5"
 	@echo "make reference            the reference campaign report from reference/ alone"
 	@echo "make test-slurm           the Slurm array path against a real single-node Slurm (~3 min)"
 	@echo "make bench                benchmarks (speed-ups and throughputs measured in one run)"
@@ -115,6 +116,11 @@ REFERENCE := $(sort $(dir $(wildcard reference/*/fit.json)))
 
 publish: | $(VENV)/.installed  ## copy a finished run's compact outputs to reference/<case>
 	$(PY) scripts/reference.py $(RUNS)/$(CASE)
+
+# every published case's fit and report redone from its fields.h5 (after a change to the fit)
+refit-reference: | $(VENV)/.installed
+	@test -n "$(REFERENCE)" || { echo "error: no reference/<case>/fit.json committed yet" >&2; exit 1; }
+	for d in $(REFERENCE); do $(PY) scripts/reference.py --refit $$d || exit 1; done
 
 # the reference campaign's report from the committed compact outputs alone (no DEM)
 reference: | $(VENV)/.installed

@@ -239,6 +239,57 @@ def verdicts(run_dirs, fits, tmp):
     return figs, parts, out
 
 
+def layer_closures(fits, tmp):
+    """The avalanching layer's momentum balance of each run with stress output
+    (fit.json layer_momentum): the slope split into base, walls and momentum flux, and each
+    closure of (2.28) measured, in a table and against L/D."""
+    sel = [f for f in fits if f.get("layer_momentum")]
+    if not sel:
+        return [], [], {}
+    cols = (("tan_alpha", "tan(alpha)"), ("base_share", "base"), ("wall_share", "walls"),
+            ("flux_share", "flux"), ("residual_over_G", "residual / G"), ("mu_base", "mu_base"),
+            ("r_base", "sigma_nn,b / overburden"), ("wall_mu_mobilised", "wall mu along slope"),
+            ("wall_normal_ratio", "wall sigma_n / overburden"), ("wall_share_model", "walls, model"))
+    rows, out = [], {}
+    for f in sel:
+        lm = f["layer_momentum"]
+        m = lm["mean"]
+        out[f["case"]] = {k: m[k] for k, _ in cols} | {"mu0_model": lm["mu0_model"], "mu_w_model": lm["mu_w_model"],
+                                                      "largest_gap": lm["largest_gap"],
+                                                      "windows": len(lm["windows"])}
+        rows.append("<tr><td>" + html.escape(f["case"]) + f"</td><td>{f['L'] / f['D']:.0f}</td><td>{f['B'] / f['D']:.1f}</td>"
+                    + "".join(f"<td>{m[k]['mean']:.3f} &plusmn; {m[k]['se']:.3f}</td>" for k, _ in cols)
+                    + f"<td>{lm['mu0_model']:.3f}</td><td>{lm['mu_w_model']:.3f}</td></tr>")
+    head = "".join(f"<th>{html.escape(h)}</th>" for h in ("run", "L/D", "B/D", *[c for _, c in cols], "model mu0", "model mu_w"))
+    fig, ax = plt.subplots(figsize=(5.6, 3.8))
+    LD = np.array([f["L"] / f["D"] for f in sel])
+    for k, lab, c, dx in (("mu_base", "basal friction (model mu0 dashed)", "tab:brown", 0),
+                          ("wall_mu_mobilised", "wall friction along the slope (model mu_w dashed)", "tab:blue", 0.4),
+                          ("wall_normal_ratio", "wall normal stress / overburden (model 1)", "tab:purple", 0.8),
+                          ("residual_over_G", "momentum residual / gravity (0 if closed)", "0.4", 1.2)):
+        v = np.array([f["layer_momentum"]["mean"][k]["mean"] for f in sel])
+        e = np.array([f["layer_momentum"]["mean"][k]["se"] for f in sel])
+        ax.errorbar(LD + dx, v, yerr=np.nan_to_num(e), fmt="o", color=c, ms=4, capsize=2, label=lab)
+    ax.axhline(np.mean([f["layer_momentum"]["mu0_model"] for f in sel]), color="tab:brown", ls="--", lw=0.8)
+    ax.axhline(np.mean([f["layer_momentum"]["mu_w_model"] for f in sel]), color="tab:blue", ls="--", lw=0.8)
+    ax.axhline(1.0, color="tab:purple", ls="--", lw=0.8)
+    ax.axhline(0.0, color="0.4", ls=":", lw=0.8)
+    ax.set_xlabel("L / D")
+    ax.set_ylabel("measured in the layer")
+    ax.set_title("Closures of the layer model, measured")
+    ax.legend(fontsize=6)
+    save_figure(fig, tmp / "layer_closures.png")
+    figs = [("layer_closures.png", "The avalanching layer's closures measured from its momentum balance "
+             "(means over the descent windows, standard errors across them): basal friction, wall friction "
+             "along the slope and the wall normal stress against the hydrostatic overburden, with the model's "
+             "values dashed; the residual shows the balance closes.")]
+    part = ("<h2>Layer closures from the momentum balance</h2><p>The measured slope tan(alpha) is split "
+            "into what the base, the walls and the gradient of the momentum flux carry "
+            "(scripts/fit.py layer_momentum). Model: base mu0 on a hydrostatic base, walls 2 mu_w / B "
+            "times the overburden.</p><table><tr>" + head + "</tr>" + "".join(rows) + "</table>")
+    return figs, [part], {"layer_closures": out}
+
+
 def beverloo(b_minus, C, k, D):
     return C * np.sqrt(G) * np.clip(b_minus - k * D, 0, None) ** 1.5
 
@@ -375,6 +426,10 @@ def main(argv=None):
     vfigs, vparts, vout = verdicts(a.runs, fits, tmp)
     figs += vfigs
     summary.update(vout)
+    lfigs, lparts, lout = layer_closures(fits, tmp)
+    figs += lfigs
+    vparts += lparts
+    summary.update(lout)
     # table
     rows = []
     for f in fits:

@@ -50,6 +50,8 @@ def publish(run_dir, ref_root=ROOT / "reference") -> Path:
   {float(at.get('kernel_width', float('nan'))) * 1e3:.2f} mm, cell {float(at.get('cell', float('nan'))) * 1e3:.2f} mm,
   {at.get('frames_steady')} steady frames, {at.get('bootstrap_blocks')} bootstrap blocks; provenance check:
   {at.get('provenance')}; notes: {at.get('notes')}.
+- Fit and report: harness {json.loads((run_dir / "fit.json").read_text()).get('fit_harness_version', at.get('harness_version'))}
+  (`silo-fit` and `silo-report` on this folder redo them from fields.h5 alone).
 - Rebuild: `make run CASE={case}` (DEM), then `make report CASE={case}`, then
   `make publish CASE={case}`. `make reference` rebuilds the campaign report from this
   folder alone.
@@ -60,10 +62,35 @@ def publish(run_dir, ref_root=ROOT / "reference") -> Path:
     return out
 
 
+def refit(ref_dir) -> Path:
+    """Redo the fit and the report of a published case from its fields.h5 alone (after a
+    change to scripts/fit.py or scripts/report.py), and its provenance line."""
+    import re
+
+    from scripts import fit, report
+    ref_dir = Path(ref_dir)
+    if not (ref_dir / "fields.h5").is_file() or not (ref_dir / "PROVENANCE.md").is_file():
+        raise SystemExit(f"error: {ref_dir} is not a published reference case (no fields.h5 or PROVENANCE.md)")
+    fit.main([str(ref_dir)])
+    report.report(ref_dir)
+    ver = json.loads((ref_dir / "fit.json").read_text())["fit_harness_version"]
+    prov = (ref_dir / "PROVENANCE.md").read_text()
+    line = (f"- Fit and report: harness {ver}\n"
+            "  (`silo-fit` and `silo-report` on this folder redo them from fields.h5 alone).\n")
+    prov, n = re.subn(r"- Fit and report: .*?\n  \(`silo-fit`.*?\n", line, prov, flags=re.S)
+    if n == 0:
+        prov = prov.replace("- Rebuild:", line + "- Rebuild:")
+    atomic_write(ref_dir / "PROVENANCE.md", prov)
+    return ref_dir
+
+
 def main(argv=None):
     argv = sys.argv[1:] if argv is None else argv
+    if len(argv) == 2 and argv[0] == "--refit":
+        print(f"refitted {refit(argv[1])}")
+        return
     if len(argv) != 1:
-        raise SystemExit("usage: silo-publish runs/<case>")
+        raise SystemExit("usage: silo-publish runs/<case>  |  silo-publish --refit reference/<case>")
     print(f"published {publish(argv[0])}")
 
 

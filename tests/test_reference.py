@@ -34,6 +34,7 @@ def test_reference_case_is_complete_and_consistent(case):
         assert f.attrs["case"] == case.name
         assert fit["Q"] == pytest.approx(float(f.attrs["Q"]), rel=1e-12)
         assert not str(f.attrs["harness_version"]).endswith("-dirty")
+    assert not str(fit.get("fit_harness_version", "")).endswith("-dirty")
     # the committed run is not a partial one: the meter's outflow was steady
     assert json.loads((case / "run.json").read_text())["outflow_linearity_R2"] > 0.99
 
