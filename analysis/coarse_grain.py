@@ -41,7 +41,9 @@ def harness_version() -> str:
         out = subprocess.run(["git", "rev-parse", "--short=12", "HEAD"], capture_output=True,
                              text=True, cwd=Path(__file__).parent, timeout=5)
         sha = out.stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"],
+        # a change to the code, not to the published outputs under reference/, makes it dirty
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no", "--",
+                                ":(top)", ":(top,exclude)reference"],
                                capture_output=True, text=True, cwd=Path(__file__).parent,
                                timeout=5).stdout.strip()
         return (sha + ("-dirty" if dirty else "")) if sha else VERSION_FALLBACK
