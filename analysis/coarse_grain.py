@@ -187,8 +187,11 @@ class SiloCoarseGraining:
 
     def __init__(self, case_info, dumps, kernel="gaussian", width=None, cell=None, n_windows=4,
                  deep_margin=None, columns=None, allow_partial_last=False, quiet=False,
-                 outflow=None, run_info=None):
+                 outflow=None, run_info=None, transient="stationary"):
         self.info, self.p, self.d = case_info, case_info["params"], case_info["derived"]
+        if transient not in ("stationary", "fixed"):
+            raise ValueError(f"transient = {transient!r}: allowed values are stationary, fixed")
+        self.transient = transient
         g = self.p["geometry"]
         self.D = D = self.p["grains"]["diameter"]
         self.L, self.B = g["width"], g["gap"]
@@ -251,7 +254,13 @@ class SiloCoarseGraining:
             raise ValueError(f"the surface drew down only {(H[0] - H).max() * 1e3:.1f} mm, less than "
                              f"drain.transient_widths x L = {tw * L * 1e3:.1f} mm plus 3 frames: "
                              "no steady window; drain longer or lower drain.transient_widths")
-        self.i0, self.i1 = i0, i1 = steady[0], steady[-1]
+        i0, i1 = steady[0], steady[-1]
+        self.alpha_t = np.full(len(heads), np.nan)
+        self.stationarity = {"rule": self.transient, "tolerance_deg": fl.ANGLE_TOLERANCE_DEG,
+                             "fixed_start_frame": int(i0)}
+        if self.transient == "stationary":
+            i0 = self._stationary_start(i0, i1)
+        self.i0, self.i1 = i0, i1
         self.hdot = float(np.polyfit(self.t[i0:i1 + 1], H[i0:i1 + 1], 1)[0])
         if self.deep_margin is None:
             self.deep_margin = 0.5 * L + 3 * D
@@ -277,6 +286,39 @@ class SiloCoarseGraining:
         self.zc = np.repeat(self.deep_grid.z[:, None], self.deep_grid.shape[1], axis=1).ravel()
         self.nsteady = 0
         self._window_volume = 0.0
+
+    def _stationary_start(self, i_fix, i1):
+        """The steady window opens once the surface angle has stopped changing
+        (fields.stationary_from on the per-frame angle, smoothed over STAT_SMOOTH frames),
+        and not before the case's minimum drawdown drain.transient_widths x L (frame
+        i_fix); the window must keep STAT_MIN_TAIL_FRACTION of the frames after i_fix (and
+        10 or more), else it opens at i_fix and the notes say the surface never settled."""
+        prog = Progress("surface angle", i1 + 1, self.quiet)
+        for j, fr in enumerate(dmp.read_frames(self.files, self.columns, self.allow_partial)):
+            if j > i1:
+                break
+            r = fr["radius"] if fr.has("radius") else np.full(fr.natoms, 0.5 * self.D)
+            x, z = fr["x"], fr["z"]
+            ins = (x >= self.xlo) & (x <= self.xhi) & (z >= self.zf)
+            self.alpha_t[j] = fl.grain_surface_angle(x[ins], z[ins], r[ins], self.xlo, self.xhi,
+                                                     self.D, self.side)
+            prog.update(j + 1)
+        tail = max(10, int(np.ceil(STAT_MIN_TAIL_FRACTION * (i1 + 1 - i_fix))))
+        deg = np.degrees(self.alpha_t[i_fix:i1 + 1])
+        k = fl.stationary_from(deg, smooth=STAT_SMOOTH, min_tail=tail)
+        st = self.stationarity
+        st.update(smooth_frames=STAT_SMOOTH, min_tail_frames=tail,
+                  angle_at_fixed_start_deg=float(deg[0]) if len(deg) else float("nan"),
+                  angle_at_end_deg=float(deg[-1]) if len(deg) else float("nan"))
+        if k is None:
+            st.update(stationary=False, start_frame=int(i_fix))
+            self.notes.append(
+                f"surface angle not stationary within {fl.ANGLE_TOLERANCE_DEG} deg over the steady "
+                f"window ({deg[0]:.1f} to {deg[-1]:.1f} deg): window opened at the minimum drawdown "
+                f"drain.transient_widths x L")
+            return i_fix
+        st.update(stationary=True, start_frame=int(i_fix + k))
+        return i_fix + k
 
     def _single_frame(self, j, fr):
         self.bounds.check(fr)
@@ -340,6 +382,7 @@ class SiloCoarseGraining:
               "geometry": self.p["geometry"]["orifice"], "case": self.p["case"]["name"],
               "case_toml": self.info.get("toml", ""), "params": json.dumps(self.p),
               "harness_version": harness_version(),
+              "stationarity": json.dumps(self.stationarity),
               "liggghts_version": (self.run_info or {}).get("liggghts_version", "unknown"),
               "reader": "analysis.dumps (binary .bin)" if self.files[0].endswith(".bin") else "analysis.dumps (text)",
               "frames": int(len(self.heads)), "frames_steady": int(self.nsteady),
@@ -356,7 +399,8 @@ class SiloCoarseGraining:
                          **{k_: F[k_] for k_ in ("phi", "U", "W", "speed", "ke", "count", "frames")},
                          **{k_: v for k_, v in deep.items() if k_ not in ("Q", "Q_velocity")},
                          "front": front},
-                "timeseries": {"t": self.t, "H": self.H, "natoms": self.heads[:, 1].astype(float),
+                "timeseries": {"t": self.t, "H": self.H, "alpha": self.alpha_t,
+                               "natoms": self.heads[:, 1].astype(float),
                                "step": self.heads[:, 0]},
                 "surface": surf,
                 "surface_grid": {"X": self.win_grid.x, "Zrel": self.win_grid.z},
@@ -420,6 +464,8 @@ class SiloCoarseGraining:
 
 
 N_BLOCKS = 12
+STAT_SMOOTH = 7                # frames in the running median of the surface angle
+STAT_MIN_TAIL_FRACTION = 0.4   # the stationary window keeps at least this share of the frames
 N_BOOTSTRAP = 300
 
 # per-grain inputs of the stress and wall fields (dem_cases.case.STRESS_COLUMNS): the pair
@@ -558,10 +604,12 @@ def deep_fields(F, grid, c0, side, b) -> dict:
 
 def coarse_grain(case_info, dumps, out, kernel="gaussian", width=None, cell=None,
                  n_windows=4, deep_margin=None, columns=None,
-                 allow_partial_last=False, quiet=False, outflow=None, run_info=None):
+                 allow_partial_last=False, quiet=False, outflow=None, run_info=None,
+                 transient="stationary"):
     """Coarse-grain a run's dumps (SiloCoarseGraining) and write the fields to ``out``."""
     result = SiloCoarseGraining(case_info, dumps, kernel, width, cell, n_windows, deep_margin,
-                                columns, allow_partial_last, quiet, outflow, run_info).run()
+                                columns, allow_partial_last, quiet, outflow, run_info,
+                                transient).run()
     write_h5(result, out)
     return result
 
@@ -579,7 +627,7 @@ def write_h5(res, out):
              "count": "grains (summed over frames)", "frames": "frames", "J": "m^2/s",
              "Jmax": "m^2/s", "Xmax": "m", "psi": "m^2/s", "Xhalf": "m", "t": "s", "H": "m",
              "natoms": "grains", "step": "steps", "x": "m", "h": "m", "q": "m^2/s", "k": "m^3/s^2",
-             "zsurf": "m", "q_flux": "m^2/s", "Zs": "m", "dspeed": "m/s", "Zrel": "m"}
+             "zsurf": "m", "q_flux": "m^2/s", "alpha": "rad", "Zs": "m", "dspeed": "m/s", "Zrel": "m"}
 
     def put(grp, name, val):
         ds = grp.create_dataset(name, data=np.asarray(val))
@@ -690,6 +738,9 @@ def main(argv=None):
     ap.add_argument("--cell", type=float, default=None, help="cell size (m), default D")
     ap.add_argument("--windows", type=int, default=4, help="descent windows")
     ap.add_argument("--outflow", default=None, help="outflow.txt of the run (metered mass)")
+    ap.add_argument("--transient", default="stationary", choices=("stationary", "fixed"),
+                    help="open the steady window once the surface angle is stationary (default; "
+                         "never before drain.transient_widths x L), or at that drawdown")
     ap.add_argument("--allow-partial-last", action="store_true",
                     help="skip an incomplete last frame (a run still writing)")
     a = ap.parse_args(argv)
@@ -699,7 +750,7 @@ def main(argv=None):
         run_info = json.loads(run_json.read_text()) if run_json.is_file() else None
         res = coarse_grain(info, a.dumps, a.output, a.kernel, a.width, a.cell, a.windows,
                            allow_partial_last=a.allow_partial_last, outflow=a.outflow,
-                           run_info=run_info)
+                           run_info=run_info, transient=a.transient)
     except (ValueError, dmp.DumpError) as exc:
         sys.exit(f"error: {exc}")
     except KeyboardInterrupt:

@@ -250,3 +250,50 @@ def layer_momentum_balance(X, Z, fields, alpha, x_origin, z_origin, xs, zsurf, h
     out["residual"] = out["dM_dx"] + out["leibniz"] - out["G"] - out["F_w"] - out["T_b"]
     out["x"] = xs
     return out
+
+
+ANGLE_TOLERANCE_DEG = 1.5   # stationarity of the surface angle (issue tolerance, degrees)
+
+
+def grain_surface_angle(x, z, r, xlo, xhi, D, side=True):
+    """Surface angle (radians, positive when the surface falls towards the orifice) of one
+    frame from the grains themselves: the top of the highest grain in columns 2 D wide,
+    2 D clear of the side walls, fitted by a line. A side orifice at x = xhi; a bottom
+    orifice at the centre, each half fitted on its own and the two angles averaged. NaN
+    with fewer than 4 columns."""
+    x, z, r = (np.asarray(a, float) for a in (x, z, r))
+
+    def half(lo, hi, sign):
+        edges = np.arange(lo, hi + 1e-12, 2 * D)
+        if len(edges) < 3:
+            return np.nan
+        idx = np.digitize(x, edges) - 1
+        ok = (idx >= 0) & (idx < len(edges) - 1)
+        top = np.full(len(edges) - 1, -np.inf)
+        np.maximum.at(top, idx[ok], (z + r)[ok])
+        xc = 0.5 * (edges[1:] + edges[:-1])
+        m = np.isfinite(top)
+        if m.sum() < 4:
+            return np.nan
+        return float(np.arctan(-sign * np.polyfit(xc[m], top[m], 1)[0]))
+    if side:
+        return half(xlo + 2 * D, xhi - 2 * D, 1.0)
+    mid = 0.5 * (xlo + xhi)
+    return float(np.nanmean([half(xlo + 2 * D, mid - 2 * D, 1.0), half(mid + 2 * D, xhi - 2 * D, -1.0)]))
+
+
+def stationary_from(series_deg, tol_deg=ANGLE_TOLERANCE_DEG, smooth=1, min_tail=2):
+    """The first index from which a series (an angle, degrees) has stopped changing: its
+    running median over ``smooth`` points (centred, odd), from there to the end, stays
+    within ``tol_deg`` of the median of that tail, and the tail holds ``min_tail`` points
+    or more. None when no such index exists (or a NaN lies in every tail)."""
+    a = np.asarray(series_deg, float)
+    n = len(a)
+    if smooth > 1:
+        k = smooth // 2
+        a = np.array([np.median(a[max(0, i - k):i + k + 1]) for i in range(n)])
+    for i in range(0, n - min_tail + 1):
+        tail = a[i:]
+        if np.all(np.isfinite(tail)) and np.all(np.abs(tail - np.median(tail)) <= tol_deg):
+            return i
+    return None

@@ -310,7 +310,7 @@ def layer_rheology(F, rho_s, D, L, cal=None) -> dict | None:
             "calibration": ({k: cal[k] for k in ("mu_s", "mu_2", "I0")} if cal else None)}
 
 
-ANGLE_TOLERANCE_DEG = 1.5   # the issue's tolerance on the surface angle
+ANGLE_TOLERANCE_DEG = fl.ANGLE_TOLERANCE_DEG
 
 
 def stationary_windows(alphas_rad) -> dict:
@@ -319,14 +319,9 @@ def stationary_windows(alphas_rad) -> dict:
     their median. ``first`` is None when even the last two windows differ by more (no
     stationary stretch: all windows are then used, and the flag says so)."""
     a = np.degrees(np.asarray(alphas_rad, float))
-    out = {"angles_deg": a.tolist(), "tolerance_deg": ANGLE_TOLERANCE_DEG, "first": None,
-           "stationary": False}
-    for i in range(len(a) - 1):
-        tail = a[i:]
-        if np.all(np.isfinite(tail)) and np.all(np.abs(tail - np.median(tail)) <= ANGLE_TOLERANCE_DEG):
-            out.update(first=i, stationary=True)
-            break
-    return out
+    first = fl.stationary_from(a, ANGLE_TOLERANCE_DEG)
+    return {"angles_deg": a.tolist(), "tolerance_deg": ANGLE_TOLERANCE_DEG, "first": first,
+            "stationary": first is not None}
 
 
 def _quartiles(v):

@@ -124,6 +124,33 @@ def _momentum_rows(lm):
     ]
 
 
+def fig_surface_angle(F, out):
+    """The surface angle of every frame against the drawdown, with the minimum drawdown of
+    the case, the opening of the steady window (the stationarity test) and its band."""
+    import json
+    ts, at = F["timeseries"], F["attrs"]
+    st = json.loads(at["stationarity"])
+    H = ts["H"]
+    fig, ax = plt.subplots(figsize=(5.2, 3.4))
+    a = np.degrees(ts["alpha"])
+    draw = (H[0] - H) * 1e3
+    ax.plot(draw, a, ".", ms=3, color="0.4", label="surface angle, each frame")
+    i_fix, i0 = st["fixed_start_frame"], st.get("start_frame", st["fixed_start_frame"])
+    ax.axvline(draw[i_fix], color="tab:orange", ls="--", lw=1, label="minimum drawdown (drain.transient_widths)")
+    ax.axvline(draw[i0], color="tab:green", lw=1.2, label="steady window opens" +
+               ("" if st.get("stationary") else " (angle NOT stationary)"))
+    tail = a[i0:][np.isfinite(a[i0:])]
+    if tail.size:
+        m = np.median(tail)
+        ax.axhspan(m - st["tolerance_deg"], m + st["tolerance_deg"], color="tab:green", alpha=0.12,
+                   label=f"+-{st['tolerance_deg']} deg about the window's median")
+    ax.set_xlabel("drawdown H(0) - H (mm)")
+    ax.set_ylabel("surface angle (deg)")
+    ax.set_title("When the surface stops turning")
+    ax.legend(fontsize=6)
+    save_figure(fig, out)
+
+
 def fig_layer_rheology(fit, out):
     """mu against I inside the avalanching layer, with the calibration's mu(I)."""
     lr = fit["layer_rheology"]
@@ -364,6 +391,10 @@ def fig_depth(F, fit, av, out):
 
 
 CAPTIONS = {
+    "surface_angle.png": "The free surface's angle in every frame (a line through the column tops), "
+                         "against the drawdown: the steady window opens once the angle stays within "
+                         "the band (analysis.coarse_grain, rule 'stationary'), never before the "
+                         "case's minimum drawdown.",
     "layer_momentum.png": "The avalanching layer's downslope momentum balance from DEM terms "
                           "(stress, wall forces, momentum flux; analysis.fields.layer_momentum_balance), "
                           "per descent window: the measured slope split into what the base, the walls "
@@ -513,6 +544,10 @@ def report(run_dir):
         fig_qk(F, fit, av, out / "q_k.png")
         fig_depth(F, fit, av, out / "depth_surface.png")
         figs += ["streamlines.png", "layer_speed.png", "q_k.png", "depth_surface.png"]
+    if "alpha" in F.get("timeseries", {}) and "stationarity" in F["attrs"] \
+            and np.isfinite(F["timeseries"]["alpha"]).any():
+        fig_surface_angle(F, out / "surface_angle.png")
+        figs.append("surface_angle.png")
     if fit.get("layer_rheology"):
         fig_layer_rheology(fit, out / "layer_mu_I.png")
         figs.append("layer_mu_I.png")

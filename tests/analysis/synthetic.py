@@ -23,7 +23,7 @@ DEM_NOISE = 1.2e-3
 
 def make_frames(rng, L=0.03, B=0.005, D=0.001, K=1.5e-3, Q=5e-4, H0=0.09, zf=-0.003,
                 n_frames=30, frame_dt=0.1, c=0.58, steps_per_frame=1000, orifice="side",
-                noise=0.0, positions="uniform"):
+                noise=0.0, positions="uniform", tilt=None):
     """Frames of a draining silo: a side orifice at X = 0 of a silo on -L < x < 0, or a
     bottom orifice centred in a silo on -L < x < L (each half the side solution mirrored,
     Q per half). ``noise``: velocity fluctuations of standard deviation
@@ -31,7 +31,9 @@ def make_frames(rng, L=0.03, B=0.005, D=0.001, K=1.5e-3, Q=5e-4, H0=0.09, zf=-0.
     ``positions``: "uniform" (independent, a Poisson gas: its density noise in a cell of
     N grains is N^-1/2) or "jittered" (one grain in each cell of a regular lattice of the
     mean spacing, at a uniform random place within it: the nearly fixed density of a
-    packing)."""
+    packing). ``tilt``: the surface angle (degrees) of each frame, a sequence; the free
+    surface is then the plane through (-L/2, H) falling towards the side orifice (for a
+    bottom orifice, towards the centre from both walls), with the same mean height H."""
     flow = DeepFlow(L, K, Q)
     side = orifice == "side"
     span = L if side else 2 * L
@@ -44,7 +46,18 @@ def make_frames(rng, L=0.03, B=0.005, D=0.001, K=1.5e-3, Q=5e-4, H0=0.09, zf=-0.
         H = H0 - Q / L * t
         n = int(c * span * B * (H - zf) / v)
         n0 = n0 or n
-        x, y, z = _positions(rng, n, (-L, 0 if side else L), (r, B - r), (zf, H), positions)
+        if tilt is None:
+            x, y, z = _positions(rng, n, (-L, 0 if side else L), (r, B - r), (zf, H), positions)
+        else:
+            ta = np.tan(np.radians(tilt[i]))
+            top = H + ta * L / 2
+            m = int(n * (top - zf) / (H - zf))
+            x, y, z = _positions(rng, m, (-L, 0 if side else L), (r, B - r), (zf, top), positions)
+            zs = H - ta * (x + L / 2) if side else H - ta * (L / 2 - np.abs(x))
+            keep = z < zs
+            x, y, z = x[keep], y[keep], z[keep]
+            n = len(x)
+            n0 = max(n0, n)
         zeval = np.maximum(z, 0.5 * D)
         xm = -np.abs(x)                         # the mirror image in the left half
         vx = flow.U(xm, zeval) * np.where(x > 0, -1.0, 1.0)

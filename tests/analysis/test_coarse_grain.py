@@ -1,4 +1,5 @@
 """Coarse-graining: conservation, additivity, a known flow field recovered, bad input."""
+import json
 import h5py
 import numpy as np
 import pytest
@@ -352,3 +353,44 @@ def test_front_wall_fields_and_mass_check(tmp_path, rng):
     assert res["attrs"]["mass_check"] == pytest.approx(1.0, abs=1e-12)
     g = cg.coarse_grain(case_info(L, B), pattern, tmp_path / "g.h5", quiet=True, deep_margin=0.01)
     assert 0.98 < g["attrs"]["mass_check"] <= 1.0 + 1e-12
+
+
+@pytest.mark.parametrize("orifice", ["side", "bottom"])
+def test_steady_window_opens_when_the_surface_angle_settles(tmp_path, rng, orifice):
+    """Synthetic frames whose surface turns from flat to 20 deg over the first 15 frames
+    and stays there: with the stationarity rule (the default) the window opens where the
+    smoothed angle (running median of 7 frames) enters the 1.5 deg band around the
+    plateau, a frame or three before the knee; with the fixed rule it opens at the case's
+    minimum drawdown (0 here, the first frame clear of the orifice). The measured angle
+    series is stored, within 1 deg of the imposed one on the plateau (the column-top
+    scatter of a random packing, tests/analysis/test_fields.py)."""
+    tilt = np.minimum(np.arange(40), 15) * (20.0 / 15)
+    frames = make_frames(rng, n_frames=40, tilt=tilt, orifice=orifice)
+    for s, d in frames:
+        write_binary(tmp_path / f"dump.{s}.bin", [(s, d)])
+    pattern = str(tmp_path / "dump.*.bin")
+    info = case_info(orifice=orifice)
+    res = cg.coarse_grain(info, pattern, tmp_path / "s.h5", quiet=True, deep_margin=0.01)
+    st = json.loads(res["attrs"]["stationarity"])
+    assert st["stationary"] and 11 <= st["start_frame"] <= 15
+    assert res["attrs"]["H_steady"][0] == pytest.approx(res["timeseries"]["H"][st["start_frame"]])
+    alpha = np.degrees(res["timeseries"]["alpha"])
+    assert np.abs(alpha[16:] - 20.0).max() < 1.0
+    fixed = cg.coarse_grain(info, pattern, tmp_path / "f.h5", quiet=True, deep_margin=0.01,
+                            transient="fixed")
+    assert json.loads(fixed["attrs"]["stationarity"])["rule"] == "fixed"
+    assert fixed["attrs"]["H_steady"][0] == pytest.approx(res["timeseries"]["H"][st["fixed_start_frame"]])
+    assert st["fixed_start_frame"] < st["start_frame"]
+
+
+def test_a_surface_that_never_settles_keeps_the_fixed_start_and_says_so(tmp_path, rng):
+    """The angle rises by 1 deg per frame to the end: no tail of 40 % of the frames stays
+    in a 1.5 deg band, so the window opens at the minimum drawdown and the notes say why."""
+    frames = make_frames(rng, n_frames=30, tilt=np.arange(30) * 1.0)
+    for s, d in frames:
+        write_binary(tmp_path / f"dump.{s}.bin", [(s, d)])
+    res = cg.coarse_grain(case_info(), str(tmp_path / "dump.*.bin"), tmp_path / "s.h5", quiet=True,
+                          deep_margin=0.01)
+    st = json.loads(res["attrs"]["stationarity"])
+    assert not st["stationary"] and st["start_frame"] == st["fixed_start_frame"]
+    assert "not stationary" in res["attrs"]["notes"]

@@ -200,3 +200,37 @@ def test_layer_momentum_balance_of_a_static_wedge_in_a_tilted_frame():
     inner = slice(1, -1)                          # one-sided differences at the ends
     assert np.abs(b["leibniz"][inner]).min() > 0.05 * G.max()   # the term is really exercised
     assert np.abs(b["residual"][inner]).max() < 0.015 * G.max()
+
+
+@pytest.mark.parametrize("side", [True, False])
+def test_grain_surface_angle_of_a_tilted_bed(rng, side):
+    """Grains filling a box below a plane at 23 deg (falling towards the side orifice, or
+    a V towards a centred bottom orifice): the column tops lie within one grain below the
+    plane, a bias that is the same in every column, so the fitted angle is within 0.5 deg
+    (the random tops scatter by about D/3 over 12 columns of 2 D)."""
+    L, D, a = 0.03, 0.001, math.radians(23.0)
+    lo, hi = (-L, 0.0) if side else (-L, L)
+    n = 40000
+    x = rng.uniform(lo, hi, n)
+    z = rng.uniform(0, 0.05, n)
+    zs = 0.03 - math.tan(a) * (x + L / 2) if side else 0.03 - math.tan(a) * (L / 2 - np.abs(x))
+    keep = z < zs
+    r = np.full(keep.sum(), 0.5 * D)
+    got = fl.grain_surface_angle(x[keep], z[keep], r, lo, hi, D, side)
+    assert math.degrees(got) == pytest.approx(23.0, abs=0.5)
+
+
+def test_stationary_from_finds_the_knee_and_refuses_a_ramp(rng):
+    """A ramp to a plateau with noise of 0.3 deg: the smoothed series enters the 1.5 deg band
+    around the plateau within a few frames of the knee (frame 20); a ramp that never stops
+    (0.5 deg per frame: 4.5 deg across any tail of 10 frames, more than the +-1.5 deg band)
+    has no stationary tail; a NaN in the tail defers the
+    start past it."""
+    k = np.arange(60)
+    a = np.minimum(k, 20) * 1.0 + 0.3 * rng.standard_normal(60)
+    i = fl.stationary_from(a, 1.5, smooth=7, min_tail=10)
+    assert 17 <= i <= 21
+    assert fl.stationary_from(0.5 * k, 1.5, smooth=1, min_tail=10) is None
+    b = np.full(30, 10.0)
+    b[12] = np.nan
+    assert fl.stationary_from(b, 1.5, smooth=1, min_tail=5) == 13
