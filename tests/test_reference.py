@@ -41,12 +41,18 @@ def test_reference_case_is_complete_and_consistent(case):
 
 @pytest.mark.parametrize("case", CASES, ids=[c.name for c in CASES])
 def test_planned_deep_rows_match_the_measured_ones(case):
-    # the estimate of the highest usable deep row (dem_cases.case.derive, read off the
-    # first runs) against what each committed run measured: the top of the rows seen in a
-    # quarter of the steady frames. The rule is a planning aid; 0.15 L (a quarter of its
-    # 0.6 L offset) is the accuracy it is meant to have.
-    from dem_cases.case import load_case
+    # the planning rule for the highest usable deep row (dem_cases.case.derive: 0.6 L
+    # below the surface height a quarter into the steady window, read off the first runs)
+    # against what each committed run measured: the top of the rows seen in a quarter of
+    # the steady frames. The plan assumes the window opens at the minimum drawdown; the
+    # stationarity rule may open it later, so the rule is applied to the window the run
+    # really had, and the plan is an upper bound. 0.15 L (a quarter of the 0.6 L offset)
+    # is the accuracy the rule is meant to have.
+    from dem_cases.case import DEEP_TOP_BELOW_SURFACE, load_case
     fit = json.loads((case / "fit.json").read_text())
     derived = load_case(ROOT / "dem_cases" / "cases" / f"{case.name}.toml").derived
     measured = max(fit["Z_data"])   # the rows used: above z_min, seen often enough
-    assert abs(derived["deep_rows_top_estimate"] - measured) < 0.15 * fit["L"]
+    h0, h1 = fit["H_steady"]
+    rule = h0 - 0.25 * (h0 - h1) - DEEP_TOP_BELOW_SURFACE * fit["L"]
+    assert abs(rule - measured) < 0.15 * fit["L"]
+    assert measured < derived["deep_rows_top_estimate"] + 0.15 * fit["L"]
