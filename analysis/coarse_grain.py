@@ -34,6 +34,9 @@ from dem_cases.atomic import atomic_path
 from model.scales import G
 
 VERSION_FALLBACK = "unknown"
+# what produces the results: harness_version is "-dirty" when one of these has changes
+CODE_PATHS = ("analysis", "model", "scripts", "dem_cases", "Makefile", "pyproject.toml",
+              "requirements.txt")
 
 
 def harness_version() -> str:
@@ -41,9 +44,9 @@ def harness_version() -> str:
         out = subprocess.run(["git", "rev-parse", "--short=12", "HEAD"], capture_output=True,
                              text=True, cwd=Path(__file__).parent, timeout=5)
         sha = out.stdout.strip()
-        # a change to the code, not to the published outputs under reference/, makes it dirty
+        # a change to the code (not to the docs or the published outputs) makes it dirty
         dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no", "--",
-                                ":(top)", ":(top,exclude)reference"],
+                                *(f":(top){p}" for p in CODE_PATHS)],
                                capture_output=True, text=True, cwd=Path(__file__).parent,
                                timeout=5).stdout.strip()
         return (sha + ("-dirty" if dirty else "")) if sha else VERSION_FALLBACK

@@ -1,5 +1,6 @@
 """Coarse-graining: conservation, additivity, a known flow field recovered, bad input."""
 import json
+import sys
 import h5py
 import numpy as np
 import pytest
@@ -394,3 +395,31 @@ def test_a_surface_that_never_settles_keeps_the_fixed_start_and_says_so(tmp_path
     st = json.loads(res["attrs"]["stationarity"])
     assert not st["stationary"] and st["start_frame"] == st["fixed_start_frame"]
     assert "not stationary" in res["attrs"]["notes"]
+
+
+def test_harness_version_is_dirty_only_for_code(tmp_path):
+    """A clone with a changed README or published output keeps a clean version; a changed
+    file under analysis/ makes it dirty (git run on a throwaway clone of this repository)."""
+    import shutil
+    import subprocess
+    from pathlib import Path
+    root = Path(cg.__file__).resolve().parents[1]
+    if shutil.which("git") is None or not (root / ".git").exists():
+        pytest.skip("not a git checkout")
+    clone = tmp_path / "clone"
+    subprocess.run(["git", "clone", "-q", "--depth", "1", f"file://{root}", str(clone)], check=True)
+    # the clone gets this checkout's harness_version, committed there
+    code = (root / "analysis" / "coarse_grain.py").read_text()
+    (clone / "analysis" / "coarse_grain.py").write_text(code)
+    subprocess.run(["git", "-c", "user.name=t", "-c", "user.email=t@t", "commit", "-q", "-a",
+                    "--allow-empty", "-m", "this checkout's code"], cwd=clone, check=True)
+
+    def version():
+        out = subprocess.run([sys.executable, "-c", "from analysis.coarse_grain import harness_version as h; print(h())"],
+                             cwd=clone, capture_output=True, text=True, check=True)
+        return out.stdout.strip()
+    assert not version().endswith("-dirty")
+    (clone / "README.md").write_text("changed\n")
+    assert not version().endswith("-dirty")
+    (clone / "analysis" / "coarse_grain.py").write_text(code + "\n# changed\n")
+    assert version().endswith("-dirty")
