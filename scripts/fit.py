@@ -51,18 +51,55 @@ def model_profiles(m, win):
     return (np.interp(x, d["x"], d["q"]), np.interp(x, d["x"], d["k"]), d)
 
 
+def model_surface_angle(m, d):
+    """The model's mean surface angle (rad): the tilted base line at alpha = atan(mu0) plus
+    the mean slope of its free surface z~(x) over the middle 80 % of the line."""
+    x, z = d["x"], d["z"]
+    mid = np.abs(x) < 0.4 * m.ell
+    return m.alpha - math.atan(np.polyfit(x[mid], z[mid], 1)[0])
+
+
 def fit_chi(L, K, Q, B, D, mu_w, mu0, wins):
-    def cost(logchi):
-        m = layer_model(L, K, Q, B, D, mu_w, mu0, math.exp(logchi))
+    """chi and mu_w of the layer model fitted together to what the layer's closures set,
+    its depth h(x) and its surface slope, over the descent windows (mu0 held): weighted
+    least squares on log chi and log mu_w, each window's h(x) at the DEM stations scaled
+    by its mean depth, each window's surface angle by 1 deg (about its window-to-window
+    scatter in a stationary run). The standard errors come from the Jacobian at the
+    optimum, scaled by the residuals (sqrt of chi^2/dof when above 1); a parameter driven
+    to its bound (chi in [0.02, 50], mu_w in [0.01, 2]) is named in ``at_bound`` and its
+    error is then not meaningful. Returns a dict."""
+    from scipy.optimize import least_squares
+
+    def resid(p):
+        m = layer_model(L, K, Q, B, D, math.exp(p[1]), mu0, math.exp(p[0]))
         r = []
         for w in wins:
-            _, km, _ = model_profiles(m, w)
-            r.append(km - w["k"])
-        r = np.concatenate(r)
-        return float(np.sum(r ** 2))
-    res = minimize_scalar(cost, bounds=(math.log(0.02), math.log(50.0)), method="bounded",
-                          options={"xatol": 1e-4})
-    return math.exp(res.x)
+            sol = m.solve(float(w["attrs"]["H"]))
+            d = m.dimensional(sol)
+            hd = np.asarray(w["h"], float)
+            ok = hd > 0
+            hm = np.interp(np.asarray(w["x"])[ok], d["x"], d["h"])
+            r.append((hm - hd[ok]) / max(np.mean(hd[ok]), 1e-12) / math.sqrt(max(ok.sum(), 1)))
+            r.append([(model_surface_angle(m, d) - float(w["attrs"]["alpha"])) / math.radians(1.0)])
+        return np.concatenate(r)
+    p0 = np.log([1.0, mu_w])
+    res = least_squares(resid, p0, bounds=(np.log([0.02, 0.01]), np.log([50.0, 2.0])),
+                        x_scale=1.0, diff_step=1e-3)
+    J = res.jac
+    dof = max(len(res.fun) - 2, 1)
+    s2 = max(float(np.sum(res.fun ** 2)) / dof, 1.0)
+    try:
+        cov = np.linalg.inv(J.T @ J) * s2
+        se = np.sqrt(np.diag(cov))
+    except np.linalg.LinAlgError:
+        se = np.array([np.nan, np.nan])
+    chi, mw = float(math.exp(res.x[0])), float(math.exp(res.x[1]))
+    at_bound = [name for name, v, lo, hi in (("chi", chi, 0.02, 50.0), ("mu_w", mw, 0.01, 2.0))
+                if v < 1.02 * lo or v > hi / 1.02]
+    return {"chi": chi, "chi_se": chi * float(se[0]), "mu_w": mw, "mu_w_se": mw * float(se[1]),
+            "at_bound": at_bound,
+            "mu0_held": mu0, "chi2_dof": float(np.sum(res.fun ** 2)) / dof,
+            "fitted_to": "h(x) and the surface angle of each descent window (mu0 held)"}
 
 
 def load_calibration(case):
@@ -220,17 +257,20 @@ def fit_run(run_dir, z_min=None) -> dict:
     mu0_model = cal["mu0"] if cal else mu0
     mu_w_model = cal.get("mu_w", mu_w) if cal else mu_w
     out["layer_momentum"] = layer_momentum(F, use, p["grains"]["density"], B, L, D, mu_w_model, mu0_model)
-    chi_fit = fit_chi(L, K, Q, B, D, mu_w, mu0, use)
     if cal:
-        # the calibrated rheology: the avalanche is then a prediction, chi_fitted a check
+        # the calibrated rheology: the avalanche is then a prediction; chi and mu_w fitted
+        # (with the calibrated mu0) are a check of the closures, not used by the curves
         av.update(mu0=cal["mu0"], mu0_source=cal_path, chi=cal["chi"], chi_source=cal_path,
-                  chi_fitted=chi_fit, chi_predicted=cal["chi"], chi_predicted_se=cal.get("chi_se"),
-                  mu0_fitted=mu0)
+                  chi_predicted=cal["chi"], chi_predicted_se=cal.get("chi_se"), mu0_fitted=mu0)
         if "mu_w" in cal:
             av.update(mu_w=cal["mu_w"], mu_w_source=cal_path)
+        fitted = fit_chi(L, K, Q, B, D, av["mu_w"], av["mu0"], use)
+        av.update(chi_fitted=fitted["chi"], closure_fit=fitted)
     else:
-        av.update(chi=chi_fit, chi_source="fitted to k(x) over the descent windows (no calibration)",
-                  chi_fitted=chi_fit)
+        fitted = fit_chi(L, K, Q, B, D, mu_w, mu0, use)
+        av.update(chi=fitted["chi"], mu_w=fitted["mu_w"], closure_fit=fitted, chi_fitted=fitted["chi"],
+                  chi_source="fitted with mu_w to h(x) and the surface angle (no calibration)",
+                  mu_w_source="fitted with chi to h(x) and the surface angle (no calibration)")
     m = layer_model(L, K, Q, B, D, av["mu_w"], av["mu0"], av["chi"])
     qm, km, qd, kd = [], [], [], []
     for w in use:

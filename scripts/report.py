@@ -487,7 +487,11 @@ def write_index(out_dir, fit, figs):
             ("mu0", f"{av['mu0']:.4f} ({av['mu0_source']})"),
             ("chi", f"{av['chi']:.3g} ({av['chi_source']})"),
             ("Q^ (2.35), I_max (3.3)", f"{av['Qhat']:.3f}, {av['I_max']:.3f}"),
-            ("chi fitted to k(x) (for comparison)", f"{av['chi_fitted']:.3g}"),
+            ("chi and mu_w fitted to h(x) and the surface angle, mu0 held (a check, not used)",
+             (lambda c: f"chi = {c['chi']:.3g} +- {c['chi_se']:.2g}, mu_w = {c['mu_w']:.3f} +- {c['mu_w_se']:.3f} "
+                        f"(chi^2/dof {c['chi2_dof']:.2f})" + (f"; AT ITS BOUND: {', '.join(c['at_bound'])}"
+                                                              if c.get("at_bound") else ""))(av["closure_fit"]) if av.get("closure_fit")
+             else f"{av['chi_fitted']:.3g}"),
             ("NRMS q, k", f"{av['nrms_q']:.3f}, {av['nrms_k']:.3f}"),
             ("NRMS q from the total flux over the layer (no V0 subtracted)", f"{av.get('nrms_q_flux', float('nan')):.3f}"),
         ]
@@ -502,9 +506,10 @@ def write_index(out_dir, fit, figs):
             rows.append(("layer depth in grains (mean h / D of the windows used)", f"{av['layer_depth_over_D']:.1f}"))
         if "chi_predicted" in av:
             se = av.get("chi_predicted_se")
-            rows.append(("chi predicted by the calibration vs fitted to k(x)",
+            rows.append(("chi predicted by the calibration vs fitted",
                          f"{av['chi_predicted']:.3g}" + (f" +- {se:.2g}" if se else "") +
-                         f" vs {av['chi_fitted']:.3g}; the model curves use the prediction (no fitted parameter)"))
+                         f" vs {av['chi_fitted']:.3g} (fitted with mu_w to h and the surface angle); the "
+                         "model curves use the prediction (no fitted parameter)"))
     else:
         rows.append(("avalanche comparison", html.escape(av.get("status", "not run"))))
     rows += _momentum_rows(fit.get("layer_momentum"))
