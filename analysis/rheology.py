@@ -11,6 +11,8 @@ Slabs of thickness dz across the periodic box, averaged over the sampled frames:
   inertia number I = (du/dz) D / (P / rho_s)^1/2.
 In steady, fully developed flow the momentum balance gives mu = tan(theta) at every depth
 and P(z) = rho_s g cos(theta) integral of phi above z: both are checked on the profiles.
+Steadiness is measured, not assumed: the trend of the mean speed over the sampled frames
+(``steadiness``); the fit of (3.1) uses only flowing, steady inclinations.
 """
 from __future__ import annotations
 
@@ -39,8 +41,11 @@ def chute_profiles(run_dir, dz=None) -> dict:
     nb = len(edges) - 1
     acc = {k: np.zeros(nb) for k in ("vol", "m", "mu", "mw", "muu", "mww", "muw", "szz", "sxz", "n")}
     nf = 0
+    u_frames = []   # mean downslope speed of the flowing grains, frame by frame
     for fr in dumps.read_frames([str(f) for f in files], columns=meta["columns"]):
         z = fr["z"]
+        flow = z > meta["zbase"]
+        u_frames.append(float(np.mean(fr["vx"][flow])) if flow.any() else float("nan"))
         i = np.clip((z / dz).astype(int), 0, nb - 1)
         r = fr["radius"]
         v = 4 / 3 * np.pi * r ** 3
@@ -83,7 +88,24 @@ def chute_profiles(run_dir, dz=None) -> dict:
             "P_kinetic": kin_zz[sl], "P_contact": con_zz[sl], "tau_kinetic": -kin_xz[sl],
             "tau_contact": -con_xz[sl], "mu": mu, "I": I, "P_weight": P_weight,
             "theta_deg": meta["theta_deg"], "D": D, "zbase": meta["zbase"], "frames": nf,
-            "density": rho}
+            "density": rho, "u_frames": np.array(u_frames)}
+
+
+STEADY_TOLERANCE = 0.05   # relative change of the mean speed over the sample that still counts as steady
+
+
+def steadiness(u_frames) -> dict:
+    """Is the sampled flow steady? The linear trend of the flowing grains' mean speed over
+    the sampled frames, as a relative change across the whole sample; steady when below
+    STEADY_TOLERANCE (an accelerating chute, above the angle of steady flow, is not)."""
+    u = np.asarray(u_frames, float)
+    u = u[np.isfinite(u)]
+    if u.size < 4 or not np.mean(u) > 0:
+        return {"steady": False, "u_change_over_sample": float("nan")}
+    k = np.arange(u.size)
+    slope = np.polyfit(k, u, 1)[0]
+    change = float(slope * (u.size - 1) / np.mean(u))
+    return {"steady": bool(abs(change) < STEADY_TOLERANCE), "u_change_over_sample": change}
 
 
 def bulk(profile) -> dict:
@@ -108,7 +130,8 @@ def bulk(profile) -> dict:
             "phi": c, "phi_se": c_se, "surface": float(top), "slabs": int(sel.sum()),
             "u_surface": float(np.nanmax(profile["u"])), "P_vs_weight_max_rel": P_err,
             "kinetic_share_of_P": float(np.mean(profile["P_kinetic"][sel] / profile["P"][sel])),
-            "flowing": bool(I > 1e-4)}
+            "flowing": bool(I > 1e-4),
+            **(steadiness(profile["u_frames"]) if "u_frames" in profile else {"steady": True})}
 
 
 # the law (3.1) itself lives with the model
@@ -118,9 +141,9 @@ mu_i = mu_of_inertia
 def fit_mu_i(points) -> dict:
     """Fit of (3.1) to bulk (I, mu) points of the flowing inclinations, weighted by the
     standard errors of mu; parameter uncertainties from the covariance."""
-    pts = [p for p in points if p["flowing"]]
+    pts = [p for p in points if p["flowing"] and p.get("steady", True)]
     if len(pts) < 3:
-        raise ValueError(f"{len(pts)} flowing inclinations: at least 3 are needed to fit (3.1)")
+        raise ValueError(f"{len(pts)} flowing, steady inclinations: at least 3 are needed to fit (3.1)")
     I = np.array([p["I"] for p in pts])
     mu = np.array([p["mu"] for p in pts])
     # the uncertainty of each point: its own standard error, and the error that the

@@ -23,6 +23,24 @@ def test_fit_needs_three_flowing_points():
     pts = [{"I": 0.1, "I_se": 0, "mu": 0.5, "mu_se": 0.01, "flowing": True}] * 2
     with pytest.raises(ValueError, match="at least 3"):
         rheology.fit_mu_i(pts)
+    # an accelerating (unsteady) inclination does not count
+    pts = pts + [{"I": 0.2, "I_se": 0, "mu": 0.55, "mu_se": 0.01, "flowing": True, "steady": False}]
+    with pytest.raises(ValueError, match="at least 3"):
+        rheology.fit_mu_i(pts)
+
+
+def test_steadiness_of_a_constant_and_an_accelerating_flow(rng):
+    """A mean speed with 1 % frame-to-frame noise is steady; one growing by 1 % per frame
+    over 30 frames (a 29 % change) is not; the change is measured within 2 % (the noise
+    of a linear fit to 30 points of 1 % scatter)."""
+    k = np.arange(30)
+    flat = 0.3 * (1 + 0.01 * rng.standard_normal(30))
+    s = rheology.steadiness(flat)
+    assert s["steady"] and abs(s["u_change_over_sample"]) < 0.02
+    acc = 0.3 * (1 + 0.01 * k)
+    s = rheology.steadiness(acc)
+    assert not s["steady"]
+    assert s["u_change_over_sample"] == pytest.approx(0.29 / 1.145, abs=0.02)
 
 
 def test_chute_profiles_one_sign_convention(tmp_path, rng):
@@ -76,4 +94,6 @@ def test_chute_profiles_one_sign_convention(tmp_path, rng):
     assert b["phi"] == pytest.approx(0.55, rel=0.03)
     I_ref = gamma * D / np.sqrt(np.mean(p["P"][mid]) / rho)
     assert b["I"] == pytest.approx(I_ref, rel=0.05) and b["flowing"]
+    # the synthetic flow does not change from frame to frame: steady
+    assert b["steady"] and abs(b["u_change_over_sample"]) < 0.02
     assert b["surface"] == pytest.approx(H, abs=D)
