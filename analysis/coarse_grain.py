@@ -25,7 +25,9 @@ from pathlib import Path
 
 import numpy as np
 
-from dem_cases.case import bulk_solid_fraction, steady_rows, surface_height, surface_height_from_count
+from dem_cases.case import (DEEP_TOP_BELOW_SURFACE, bulk_solid_fraction, steady_rows, surface_height,
+                            surface_height_from_count)
+from model.calibrate import default_z_min
 
 from . import dumps as dmp
 from . import fields as fl
@@ -295,7 +297,9 @@ class SiloCoarseGraining:
         (fields.stationary_from on the per-frame angle, smoothed over STAT_SMOOTH frames),
         and not before the case's minimum drawdown drain.transient_widths x L (frame
         i_fix); the window must keep STAT_MIN_TAIL_FRACTION of the frames after i_fix (and
-        10 or more), else it opens at i_fix and the notes say the surface never settled."""
+        10 or more), else it opens at i_fix and the notes say the surface never settled.
+        Where the height does not allow the stationary start (the deep rows would fall
+        into the orifice's near field), it opens at the latest frame that does."""
         prog = Progress("surface angle", i1 + 1, self.quiet)
         for j, fr in enumerate(dmp.read_frames(self.files, self.columns, self.allow_partial)):
             if j > i1:
@@ -320,8 +324,26 @@ class SiloCoarseGraining:
                 f"window ({deg[0]:.1f} to {deg[-1]:.1f} deg): window opened at the minimum drawdown "
                 f"drain.transient_widths x L")
             return i_fix
-        st.update(stationary=True, start_frame=int(i_fix + k))
-        return i_fix + k
+        i_stat = i_fix + k
+        # where the height allows: the deep rows seen in a quarter of the window (their top
+        # about DEEP_TOP_BELOW_SURFACE x L below the surface then, dem_cases.case.derive)
+        # must still clear the orifice's near field, else the window opens at the latest
+        # frame that keeps them (never before the minimum drawdown)
+        need = self.d.get("deep_rows_top_needed")
+        if need is None:
+            need = default_z_min(self.p["geometry"]["orifice_opening"], self.D) + 4 * self.D
+        H = self.H
+        ok = [i for i in range(i_fix, i_stat + 1)
+              if H[i] - 0.25 * (H[i] - H[i1]) - DEEP_TOP_BELOW_SURFACE * self.L >= need]
+        i_allow = ok[-1] if ok else i_fix
+        st.update(stationary=True, stationary_frame=int(i_stat), start_frame=int(min(i_stat, i_allow)),
+                  limited_by_height=bool(i_allow < i_stat))
+        if i_allow < i_stat:
+            self.notes.append(
+                f"surface angle stationary from frame {i_stat} (H = {H[i_stat] * 1e3:.1f} mm), but the "
+                f"deep rows would then fall into the orifice's near field (below {need * 1e3:.1f} mm): "
+                f"window opened at frame {i_allow} (H = {H[i_allow] * 1e3:.1f} mm)")
+        return int(min(i_stat, i_allow))
 
     def _single_frame(self, j, fr):
         self.bounds.check(fr)

@@ -384,6 +384,31 @@ def test_steady_window_opens_when_the_surface_angle_settles(tmp_path, rng, orifi
     assert st["fixed_start_frame"] < st["start_frame"]
 
 
+def test_a_late_stationary_start_gives_way_to_the_deep_rows(tmp_path, rng):
+    """The surface settles only at frame 25 of 40, but a window opened there would leave
+    the deep rows (their top 0.6 L below the surface a quarter into the window) under the
+    near-field limit the case asks for (deep_rows_top_needed = 40 mm here): the window
+    opens at the latest frame that keeps them above it, the rule's arithmetic redone
+    here on the run's H(t), and the notes say so."""
+    tilt = np.minimum(np.arange(40), 25) * (20.0 / 25)
+    frames = make_frames(rng, n_frames=40, tilt=tilt)
+    for s, d in frames:
+        write_binary(tmp_path / f"dump.{s}.bin", [(s, d)])
+    info = case_info()
+    info["derived"]["deep_rows_top_needed"] = 0.040
+    res = cg.coarse_grain(info, str(tmp_path / "dump.*.bin"), tmp_path / "s.h5", quiet=True,
+                          deep_margin=0.01)
+    st = json.loads(res["attrs"]["stationarity"])
+    assert st["stationary"] and st["limited_by_height"]
+    H = res["timeseries"]["H"]
+    i1 = int(np.flatnonzero(H == res["attrs"]["H_steady"][1])[0])
+    top = lambda i: H[i] - 0.25 * (H[i] - H[i1]) - 0.6 * 0.03
+    i0 = st["start_frame"]
+    assert i0 < st["stationary_frame"]
+    assert top(i0) >= 0.040 > top(i0 + 1)
+    assert "near field" in res["attrs"]["notes"]
+
+
 def test_a_surface_that_never_settles_keeps_the_fixed_start_and_says_so(tmp_path, rng):
     """The angle rises by 1 deg per frame to the end: no tail of 40 % of the frames stays
     in a 1.5 deg band, so the window opens at the minimum drawdown and the notes say why."""
