@@ -138,12 +138,14 @@ def bulk(profile) -> dict:
 mu_i = mu_of_inertia
 
 
-def fit_mu_i(points) -> dict:
-    """Fit of (3.1) to bulk (I, mu) points of the flowing inclinations, weighted by the
-    standard errors of mu; parameter uncertainties from the covariance."""
-    pts = [p for p in points if p["flowing"] and p.get("steady", True)]
+def fit_mu_i(points, require_steady=True) -> dict:
+    """Fit of (3.1) to bulk (I, mu) points of the flowing inclinations (and steady ones,
+    unless ``require_steady`` is False), weighted by the standard errors of mu; parameter
+    uncertainties from the covariance."""
+    pts = [p for p in points if p["flowing"] and (p.get("steady", True) or not require_steady)]
     if len(pts) < 3:
-        raise ValueError(f"{len(pts)} flowing, steady inclinations: at least 3 are needed to fit (3.1)")
+        what = "flowing, steady" if require_steady else "flowing"
+        raise ValueError(f"{len(pts)} {what} inclinations: at least 3 are needed to fit (3.1)")
     I = np.array([p["I"] for p in pts])
     mu = np.array([p["mu"] for p in pts])
     # the uncertainty of each point: its own standard error, and the error that the

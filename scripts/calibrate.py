@@ -52,7 +52,19 @@ def main(argv=None):
             points.append(rheology.bulk(p))
         except ValueError as exc:
             print(f"warning: {exc}")
-    fit = rheology.fit_mu_i(points)
+    unsteady = [p["theta_deg"] for p in points if p["flowing"] and not p.get("steady", True)]
+    try:
+        fit = rheology.fit_mu_i(points)
+        fit["fit_points"] = "flowing, steady inclinations"
+    except ValueError as exc:
+        # too few steady flows: the fit over every flowing one is written, and says so
+        print(f"warning: {exc}; fitting every flowing inclination, {len(unsteady)} of them "
+              f"not steady ({', '.join(f'{t:g}' for t in unsteady)} deg): lengthen calibration.spinup")
+        fit = rheology.fit_mu_i(points, require_steady=False)
+        fit["fit_points"] = (f"every flowing inclination; NOT STEADY at {', '.join(f'{t:g}' for t in unsteady)} deg "
+                             f"(mean speed still changing by more than {rheology.STEADY_TOLERANCE:.0%} "
+                             "over the sample): lengthen calibration.spinup")
+    fit["unsteady_inclinations_deg"] = unsteady
     c0 = float(np.mean([p["phi"] for p in points if p["flowing"]]))
     chi = scales.chi_from_mu_i(fit["mu_s"], fit["mu_2"], fit["I0"], c0)
     # uncertainty of chi = (mu_2 - mu_s) / (I0 c0^1/2) from the fit's full covariance (mu_2
