@@ -131,8 +131,8 @@ def fit_rows(Z, j, j_se, L, virtual_origin=False, boot=None) -> dict:
     if not (Z.shape == j.shape == s.shape):
         raise ValueError(f"Z, j and j_se differ in length: {Z.size}, {j.size}, {s.size}")
     npar = 2 if virtual_origin else 1
-    if len(Z) < npar + 2:
-        raise ValueError(f"len(Z) = {len(Z)}: at least {npar + 2} rows are needed")
+    if len(Z) < npar + 1:
+        raise ValueError(f"len(Z) = {len(Z)}: at least {npar + 1} rows are needed")
     if not (np.isfinite(s).all() and (s > 0).all()):
         raise ValueError("j_se: every row needs a positive, finite standard error")
     x, dx = _F_inverse_and_slope(j)
@@ -168,7 +168,11 @@ def fit_rows(Z, j, j_se, L, virtual_origin=False, boot=None) -> dict:
         # y0 = c / kappa: error by propagation with the covariance of (kappa, c)
         g = np.array([-c / kappa ** 2, 1.0 / kappa])
         out.update(Z0=float(y0 * L), Z0_se=float(np.sqrt(g @ cov @ g) * L))
-    # trend of the residuals with height (a model that holds leaves none)
+    # trend of the residuals with height (a model that holds leaves none); a line through
+    # the residuals needs three rows
+    if len(Z) < 3:
+        out["residual_trend"] = out["residual_trend_se"] = float("nan")
+        return out
     sl = np.polyfit(y, resid, 1, w=1 / sx)
     Aw = np.column_stack([y, np.ones_like(y)]) / sx[:, None]
     cs = np.linalg.inv(Aw.T @ Aw) * scale
@@ -248,7 +252,7 @@ def fit_deep_flow(Z, j, j_se, L, z_min, min_frames=None, row_frames=None, boot=N
     n = int(ok.sum())
     if n < 4:
         raise ValueError(f"z_min = {z_min:.4g} m: only {n} usable rows above it (4 needed for a "
-                         "K with an error, 6 for the halves); lower z_min or give a deeper run")
+                         "K with an error and its halves); lower z_min or give a deeper run")
     Zr, jr, sr = Z[ok], j[ok], s[ok]
     br = None if boot is None else np.asarray(boot, float)[ok]
     origin = _scale_errors(fit_rows(Zr, jr, sr, L, boot=br), se_factor)
@@ -257,16 +261,19 @@ def fit_deep_flow(Z, j, j_se, L, z_min, min_frames=None, row_frames=None, boot=N
            "trend_flag": bool(abs(origin["residual_trend"]) > 2 * origin["residual_trend_se"]),
            "lower": None, "upper": None, "halves_differ_by": float("nan"),
            "halves_differ_se": float("nan"), "halves_agree": None, "local": None}
-    if n >= 6:   # halves of >= 3 rows each, and sliding windows
-        med = np.median(Zr)
-        lo, hi = Zr <= med, Zr > med
-        lower = _scale_errors(fit_rows(Zr[lo], jr[lo], sr[lo], L, boot=None if br is None else br[lo]), se_factor)
-        upper = _scale_errors(fit_rows(Zr[hi], jr[hi], sr[hi], L, boot=None if br is None else br[hi]), se_factor)
-        diff = upper["K"] - lower["K"]
-        diff_se = float(np.hypot(upper["K_se"], lower["K_se"]))
+    # halves of >= 2 rows each (a half's K error comes from its rows' own errors, scaled by
+    # its residuals), and sliding windows of >= 3 rows once there are 6 rows
+    med = np.median(Zr)
+    lo, hi = Zr <= med, Zr > med
+    lower = _scale_errors(fit_rows(Zr[lo], jr[lo], sr[lo], L, boot=None if br is None else br[lo]), se_factor)
+    upper = _scale_errors(fit_rows(Zr[hi], jr[hi], sr[hi], L, boot=None if br is None else br[hi]), se_factor)
+    diff = upper["K"] - lower["K"]
+    diff_se = float(np.hypot(upper["K_se"], lower["K_se"]))
+    out.update(lower=lower, upper=upper, halves_differ_by=float(diff), halves_differ_se=diff_se,
+               halves_agree=bool(abs(diff) <= 2 * diff_se))
+    if n >= 6:
         local = local_K(Zr, jr, sr, L, window=max(3, min(7, n // 3)))
         local["K_se"] = local["K_se"] * se_factor
-        out.update(lower=lower, upper=upper, halves_differ_by=float(diff), halves_differ_se=diff_se,
-                   halves_agree=bool(abs(diff) <= 2 * diff_se), local=local)
+        out["local"] = local
     out["se_factor"] = float(se_factor)
     return out

@@ -463,7 +463,7 @@ def write_index(out_dir, fit, figs):
         ("K, lower / upper half of the rows (mm)",
          f"{fit['K_lower_half'] * 1e3:.3f} +- {fit['K_lower_half_stderr'] * 1e3:.3f} / "
          f"{fit['K_upper_half'] * 1e3:.3f} +- {fit['K_upper_half_stderr'] * 1e3:.3f}: "
-         + ("agree" if fit["halves_agree"] else "too few rows (< 6) for halves" if fit["halves_agree"] is None else
+         + ("agree" if fit["halves_agree"] else "no halves" if fit["halves_agree"] is None else
             f"DISAGREE by {fit['halves_differ_by'] * 1e3:.3f} +- {fit['halves_differ_stderr'] * 1e3:.3f} mm")),
         ("residuals of the J_max fit against Z", "TREND (one K does not describe the run)"
          if fit["residual_trend_flag"] else "no trend beyond 2 standard errors"),

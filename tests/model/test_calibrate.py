@@ -118,3 +118,25 @@ def test_fit_script_lowers_z_min_for_a_shallow_run_and_says_so():
     assert v["rows_used"] == 4 and v["z_min"] == pytest.approx(Z[-4])
     assert "lowered from 20.0 mm" in v["z_min_rule"] and "near field" in v["z_min_rule"]
     assert v["K"] == pytest.approx(K, rel=1e-3)     # exact rows: the fit itself is exact
+
+
+def test_four_rows_give_halves_of_two(rng):
+    """Four rows (the fewest a fit takes): each half is a fit of two rows through the
+    origin with the error of its rows (one degree of freedom; no residual trend, which
+    needs three rows). Rows of one K: the halves agree; rows of a sink 4 mm above Z = 0
+    (as the reference runs' virtual origins) with errors of 0.002: through the origin the
+    upper half's K is larger by more than 2 combined standard errors, the sign the
+    reference runs show."""
+    L, K = 0.03, 1.7e-3
+    Z = np.array([0.0126, 0.0136, 0.0146, 0.0156])
+    j, _ = _rows(K, L, Z)
+    se = np.full_like(j, 2e-3)
+    v = calibrate.fit_deep_flow(Z, j + se * rng.standard_normal(4), se, L, z_min=0.012)
+    assert v["lower"]["rows"] == v["upper"]["rows"] == 2
+    assert np.isnan(v["lower"]["residual_trend"])
+    assert v["halves_agree"] and v["local"] is None
+    js, _ = _rows(K, L, Z - 0.004)
+    vs = calibrate.fit_deep_flow(Z, js, se, L, z_min=0.012)
+    assert not vs["halves_agree"] and vs["halves_differ_by"] > 0
+    with pytest.raises(ValueError, match="at least 2 rows"):
+        calibrate.fit_rows(Z[:1], j[:1], se[:1], L)
