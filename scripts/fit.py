@@ -5,9 +5,12 @@
 - K from J_max(Z) through (4.5) with its standard error, K from the W(X) profiles, and
   lambda = K / B (section 4.1).
 - The avalanche model (sections 2.2-2.3) needs mu0, chi and mu_w. With a committed
-  calibration (dem_cases/calibration/<material>.json) they come from it and chi is
-  also fitted for comparison; otherwise mu_w is the case's grain-wall friction, mu0 =
-  tan(measured surface angle) and chi is fitted to k(x), and fit.json says so.
+  calibration (dem_cases/calibration/<material>.json) they come from it, and chi and mu_w
+  are also fitted together to h(x) and the surface angle (mu0 held) as a check;
+  otherwise mu0 = tan(measured surface angle) and chi and mu_w are fitted that way, and
+  fit.json says so.
+- The layer's momentum balance from DEM terms, closure by closure (layer_momentum), the
+  mobilised wall friction and the layer's local mu(I).
 - Normalised RMS differences model vs DEM for W, J (deep flow), q and k (layer).
 """
 from __future__ import annotations
