@@ -25,9 +25,8 @@ from pathlib import Path
 
 import numpy as np
 
-from dem_cases.case import (DEEP_TOP_BELOW_SURFACE, bulk_solid_fraction, steady_rows, surface_height,
-                            surface_height_from_count)
-from model.calibrate import default_z_min
+from dem_cases.case import (bulk_solid_fraction, deep_rows_top, deep_rows_top_needed, steady_rows,
+                            surface_height, surface_height_from_count)
 
 from . import dumps as dmp
 from . import fields as fl
@@ -325,16 +324,15 @@ class SiloCoarseGraining:
                 f"drain.transient_widths x L")
             return i_fix
         i_stat = i_fix + k
-        # where the height allows: the deep rows seen in a quarter of the window (their top
-        # about DEEP_TOP_BELOW_SURFACE x L below the surface then, dem_cases.case.derive)
-        # must still clear the orifice's near field, else the window opens at the latest
-        # frame that keeps them (never before the minimum drawdown)
+        # where the height allows: the deep rows seen in a quarter of the window (the
+        # planning rule dem_cases.case.deep_rows_top) must still clear the orifice's near
+        # field, else the window opens at the latest frame that keeps them (never before
+        # the minimum drawdown)
         need = self.d.get("deep_rows_top_needed")
         if need is None:
-            need = default_z_min(self.p["geometry"]["orifice_opening"], self.D) + 4 * self.D
+            need = deep_rows_top_needed(self.p["geometry"]["orifice_opening"], self.D)
         H = self.H
-        ok = [i for i in range(i_fix, i_stat + 1)
-              if H[i] - 0.25 * (H[i] - H[i1]) - DEEP_TOP_BELOW_SURFACE * self.L >= need]
+        ok = [i for i in range(i_fix, i_stat + 1) if deep_rows_top(H[i], H[i1], self.L) >= need]
         i_allow = ok[-1] if ok else i_fix
         st.update(stationary=True, stationary_frame=int(i_stat), start_frame=int(min(i_stat, i_allow)),
                   limited_by_height=bool(i_allow < i_stat))

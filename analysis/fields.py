@@ -97,6 +97,33 @@ def surface_angle(X, Zs, exclude):
     return float(np.arctan(-slope)), float(icpt)
 
 
+def tilted_stress(sxx, szz, sxz, alpha):
+    """A silo-frame stress (x, z components) in the tilted frame at ``alpha``: downslope
+    t = (cos a, -sin a), normal n = (sin a, cos a). Returns sigma_tt, sigma_tn, sigma_nn."""
+    ca, sa = np.cos(alpha), np.sin(alpha)
+    stt = sxx * ca * ca - 2 * sxz * ca * sa + szz * sa * sa
+    stn = (sxx - szz) * ca * sa + sxz * (ca * ca - sa * sa)
+    snn = sxx * sa * sa + 2 * sxz * sa * ca + szz * ca * ca
+    return stt, stn, snn
+
+
+def _tilted_lines(X, Z, alpha, x_origin, z_origin, xs, dz):
+    """Normal lines of the tilted frame at the stations ``xs``: the normal coordinates zs
+    (spacing dz, spanning +-L/2) and a sampler of (Z, X) grid fields on them (NaN outside
+    the grid), shape (stations, len(zs))."""
+    ca, sa = np.cos(alpha), np.sin(alpha)
+    L = X[-1] - X[0] + (X[1] - X[0])
+    zs = np.arange(-0.5 * L, 0.5 * L + dz, dz)
+    XX = x_origin + xs[:, None] * ca + zs[None, :] * sa
+    ZZ = z_origin - xs[:, None] * sa + zs[None, :] * ca
+    pts = np.stack([ZZ.ravel(), XX.ravel()], axis=1)
+
+    def sample(a):
+        f = RegularGridInterpolator((Z, X), a, bounds_error=False, fill_value=np.nan)
+        return f(pts).reshape(XX.shape)
+    return zs, sample
+
+
 def layer_profiles(X, Z, phi, U, W, U0, W0, alpha, x_origin, z_origin, c0, phi_c,
                    depth_fraction=0.1, n_x=41, dz=None, hdot=0.0):
     """Depth-integrated layer quantities along the tilted line (section 2.2, figure 13).
@@ -118,14 +145,7 @@ def layer_profiles(X, Z, phi, U, W, U0, W0, alpha, x_origin, z_origin, c0, phi_c
     half = 0.5 * L / ca
     xs = np.linspace(-half, half, n_x)
     dz = dz or 0.25 * (Z[1] - Z[0])
-    zs = np.arange(-0.5 * L, 0.5 * L + dz, dz)
-    XX = x_origin + xs[:, None] * ca + zs[None, :] * sa
-    ZZ = z_origin - xs[:, None] * sa + zs[None, :] * ca
-    pts = np.stack([ZZ.ravel(), XX.ravel()], axis=1)
-
-    def sample(a):
-        f = RegularGridInterpolator((Z, X), a, bounds_error=False, fill_value=np.nan)
-        return f(pts).reshape(XX.shape)
+    zs, sample = _tilted_lines(X, Z, alpha, x_origin, z_origin, xs, dz)
     ph = np.nan_to_num(sample(phi))
     du = np.nan_to_num(sample(U) - sample(U0))
     dw = np.nan_to_num(sample(W) - sample(W0))
@@ -193,25 +213,17 @@ def layer_momentum_balance(X, Z, fields, alpha, x_origin, z_origin, xs, zsurf, h
     X, Z = np.asarray(X), np.asarray(Z)
     xs, zsurf, h = (np.asarray(a, float) for a in (xs, zsurf, h))
     ca, sa = np.cos(alpha), np.sin(alpha)
-    L = X[-1] - X[0] + (X[1] - X[0])
     dz = dz or 0.25 * (Z[1] - Z[0])
-    zs = np.arange(-0.5 * L, 0.5 * L + dz, dz)
-    XX = x_origin + xs[:, None] * ca + zs[None, :] * sa
-    ZZ = z_origin - xs[:, None] * sa + zs[None, :] * ca
-    pts = np.stack([ZZ.ravel(), XX.ravel()], axis=1)
+    zs, sample_nan = _tilted_lines(X, Z, alpha, x_origin, z_origin, xs, dz)
 
     def sample(name):
-        f = RegularGridInterpolator((Z, X), fields[name], bounds_error=False, fill_value=np.nan)
-        return np.nan_to_num(f(pts).reshape(XX.shape))
+        return np.nan_to_num(sample_nan(fields[name]))
     ph = sample("phi")
     U, Wr = sample("U"), sample("W") - hdot
-    sxx, szz, sxz = sample("sigma_xx"), sample("sigma_zz"), sample("sigma_xz")
     wtx, wtz = sample("wall_tx"), sample("wall_tz")
     wsn = sample("wall_sn") if "wall_sn" in fields else np.zeros_like(ph)
     ut, un = U * ca - Wr * sa, U * sa + Wr * ca
-    stt = sxx * ca * ca - 2 * sxz * ca * sa + szz * sa * sa
-    stn = (sxx - szz) * ca * sa + sxz * (ca * ca - sa * sa)
-    snn = sxx * sa * sa + 2 * sxz * sa * ca + szz * ca * ca
+    stt, stn, snn = tilted_stress(sample("sigma_xx"), sample("sigma_zz"), sample("sigma_xz"), alpha)
     kin = rho_s * ph * ut * ut
     A = kin + stt
     ft = 2.0 / B * (wtx * ca - wtz * sa)

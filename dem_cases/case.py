@@ -300,6 +300,19 @@ def surface_height_from_count(atoms, grain_volume, span, gap, c0, zfloor):
 
 GRAINS_MAX = 10_000_000
 DEEP_TOP_BELOW_SURFACE = 0.6   # in L: see derive()
+
+
+def deep_rows_top(h_open, h_end, L):
+    """The planning rule for the highest usable deep row of a steady window from h_open
+    down to h_end (see derive()): DEEP_TOP_BELOW_SURFACE x L below the surface height a
+    quarter into the window."""
+    return h_open - 0.25 * (h_open - h_end) - DEEP_TOP_BELOW_SURFACE * L
+
+
+def deep_rows_top_needed(b, D):
+    """The lowest top of the deep rows that keeps 4 rows of cell D above the fit's default
+    z_min, clear of the orifice's near field."""
+    return default_z_min(b, D) + 4 * D
 DUMP_STEPS_MIN = 100
 
 
@@ -410,10 +423,9 @@ def derive(p: dict) -> dict:
     # layer). So the highest usable row sits about 0.6 L below the height reached a quarter
     # into the steady window.
     h_open = g["fill_height"] - dr["transient_widths"] * L
-    h_quarter = h_open - 0.25 * (h_open - h_end)
-    d["deep_rows_top_estimate"] = h_quarter - DEEP_TOP_BELOW_SURFACE * L
+    d["deep_rows_top_estimate"] = deep_rows_top(h_open, h_end, L)
     d["z_min_default"] = default_z_min(b, D)
-    d["deep_rows_top_needed"] = d["z_min_default"] + 4 * D
+    d["deep_rows_top_needed"] = deep_rows_top_needed(b, D)
     # binary dumps: 8 bytes per column per grain, the grain count falling linearly with H
     n_mean = n_est * 0.5 * (1 + (h_end + g["orifice_height"]) / fill_depth)
     d["dump_frames"] = drain_steps // dump_every

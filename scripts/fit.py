@@ -20,7 +20,6 @@ import sys
 from pathlib import Path
 
 import numpy as np
-from scipy.optimize import minimize_scalar
 
 from scripts.silo_io import ROOT, atomic_json, layer_cells, load_run, nrms, wall_slip_speed, windows
 
@@ -317,9 +316,7 @@ def layer_rheology(F, rho_s, D, L, cal=None) -> dict | None:
         if not np.isfinite(a):
             continue
         ca, sa = math.cos(a), math.sin(a)
-        sxx, szz, sxz = w["sigma_xx"], w["sigma_zz"], w["sigma_xz"]
-        snn = sxx * sa * sa + 2 * sxz * sa * ca + szz * ca * ca
-        stn = (sxx - szz) * sa * ca + sxz * (ca * ca - sa * sa)
+        _, stn, snn = fl.tilted_stress(w["sigma_xx"], w["sigma_zz"], w["sigma_xz"], a)
         ut = w["U"] * ca - w["W"] * sa
         X, Z = F["surface"]["X"], F["surface"]["Zrel"]
         dz, dx = np.gradient(ut, Z, X)
@@ -460,7 +457,7 @@ def layer_momentum(F, use, rho_s, B, L, D, mu_w, mu0) -> dict | None:
                                                     "wall_sn_int", "overburden_int")}
         ob = S["overburden"]
         per.append({
-            "window": int(w["attrs"].get("window", len(per))), "stations": int(m.sum()),
+            "window": len(per), "stations": int(m.sum()),   # index among the windows used
             "tan_alpha": math.tan(a), "G_over_ob": S["G"] / ob,
             "mu_base": -S["T_b"] / S["sigma_nn_b"], "r_base": S["sigma_nn_b"] / ob,
             "mu_base_deeper_by_D": mu_shift[0], "mu_base_shallower_by_D": mu_shift[1],

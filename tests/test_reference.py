@@ -48,11 +48,10 @@ def test_planned_deep_rows_match_the_measured_ones(case):
     # stationarity rule may open it later, so the rule is applied to the window the run
     # really had, and the plan is an upper bound. 0.15 L (a quarter of the 0.6 L offset)
     # is the accuracy the rule is meant to have.
-    from dem_cases.case import DEEP_TOP_BELOW_SURFACE, load_case
+    from dem_cases.case import deep_rows_top, load_case
     fit = json.loads((case / "fit.json").read_text())
     derived = load_case(ROOT / "dem_cases" / "cases" / f"{case.name}.toml").derived
     measured = max(fit["Z_data"])   # the rows used: above z_min, seen often enough
-    h0, h1 = fit["H_steady"]
-    rule = h0 - 0.25 * (h0 - h1) - DEEP_TOP_BELOW_SURFACE * fit["L"]
+    rule = deep_rows_top(*fit["H_steady"], fit["L"])
     assert abs(rule - measured) < 0.15 * fit["L"]
     assert measured < derived["deep_rows_top_estimate"] + 0.15 * fit["L"]
