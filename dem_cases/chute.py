@@ -32,7 +32,7 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 from .case import C_ESTIMATE, CaseError, load_case
-from .render import TEMPLATE, atomic_write, next_prime, render_template
+from .render import TEMPLATE, WALL_FORCE_VARIABLES, atomic_write, next_prime, render_template
 from .run import RunError, liggghts_command
 
 ROOT = Path(__file__).resolve().parent
@@ -46,8 +46,9 @@ def load_calibration(path) -> dict:
     if not path.is_file():
         raise CaseError(f"calibration file {path} does not exist")
     raw = tomllib.loads(path.read_text())
-    if set(raw) != {"calibration"}:
-        raise CaseError(f"{path}: expected exactly one table [calibration], got {sorted(raw)}")
+    if "calibration" not in raw or not set(raw) <= {"calibration", "shear", "confined"}:
+        raise CaseError(f"{path}: expected a table [calibration] and the optional tables [shear] "
+                        f"and [confined], got {sorted(raw)}")
     c = raw["calibration"]
     for k in c:
         if k not in KEYS:
@@ -66,7 +67,47 @@ def load_calibration(path) -> dict:
     if c["width"] < 3 or c["length"] < 3 or c["depth"] < 4:
         raise CaseError("calibration: length and width must be >= 3 D and depth >= 4 D")
     case = load_case(ROOT / "cases" / f"{c['material_from']}.toml")
-    return {"cal": c, "case": case, "path": str(path)}
+    shear = _checked_table(raw.get("shear"), "shear", SHEAR_KEYS) if "shear" in raw else None
+    if shear is not None:
+        bad = [i for i in shear["inertia"] if isinstance(i, bool) or not isinstance(i, (int, float))
+               or not 1e-3 <= i <= 2.0]
+        if not shear["inertia"] or bad:
+            raise CaseError(f"shear.inertia = {shear['inertia']!r}: inertia numbers in [0.001, 2] expected")
+        if shear["length"] < 4 or shear["width"] < 4 or shear["gap"] < 6:
+            raise CaseError(f"shear: length = {shear['length']}, width = {shear['width']}, gap = {shear['gap']}: "
+                            "length and width >= 4 D and gap >= 6 D expected")
+    confined = _checked_table(raw.get("confined"), "confined", CONFINED_KEYS) if "confined" in raw else None
+    if confined is not None:
+        bad = [g for g in confined["gaps"] if isinstance(g, bool) or not isinstance(g, (int, float))
+               or not 2 <= g <= 30]
+        if not confined["gaps"] or bad:
+            raise CaseError(f"confined.gaps = {confined['gaps']!r}: gaps in [2, 30] grain diameters expected")
+        if not 5 <= confined["inclination"] <= 60:
+            raise CaseError(f"confined.inclination = {confined['inclination']}: allowed range [5, 60] degrees")
+    return {"cal": c, "case": case, "path": str(path), "shear": shear, "confined": confined}
+
+
+# [shear]: the pressure-imposed plane shear cell (dem_cases/template/in.shear.tmpl)
+SHEAR_KEYS = {"inertia": list, "pressure": float, "length": float, "width": float, "gap": float,
+              "spinup_strain": float, "sample_strain": float, "frames": float}
+# [confined]: the chute between two plane walls of the front/back wall material
+CONFINED_KEYS = {"gaps": list, "inclination": float, "depth": float, "length": float, "spinup": float,
+                 "sample": float}
+
+
+def _checked_table(t: dict, name: str, keys: dict) -> dict:
+    for k in t:
+        if k not in keys:
+            raise CaseError(f"unknown key {name}.{k}; allowed keys are {', '.join(keys)}")
+    for k, typ in keys.items():
+        if k not in t:
+            raise CaseError(f"missing required key {name}.{k}")
+        v = t[k]
+        if typ is float and (isinstance(v, bool) or not isinstance(v, (int, float)) or not v > 0):
+            raise CaseError(f"{name}.{k} = {v!r}: expected a positive number")
+        if typ is list and not isinstance(v, list):
+            raise CaseError(f"{name}.{k} = {v!r}: expected a list")
+    return dict(t)
 
 
 def material(case) -> dict:
@@ -91,8 +132,20 @@ def _grain_templates(case, seed_offset: int) -> dict:
         pdd_list=" ".join(f"pts{i + 1} {k['mass_fraction']:.9f}" for i, k in enumerate(classes)))
 
 
-def render_chute(info: dict, theta: float, run_dir) -> Path:
+CHUTE_COLUMNS = ["id", "type", "x", "y", "z", "vx", "vy", "vz", "radius", "ske_xx", "ske_zz", "ske_xz",
+                 "sc_xx", "sc_zz", "sc_xz"]
+WALL_COLUMNS = ["omegax", "omegay", "omegaz", "wf_x", "wf_z", "wf_n"]
+
+
+def render_chute(info: dict, theta: float, run_dir, gap: float | None = None) -> Path:
+    """One chute run: periodic across the flow, or with ``gap`` (in grain diameters)
+    confined between two plane walls of the front/back wall material, with the per-grain
+    wall forces in the dumps; the [confined] table then sets the depth, length and times."""
     c, case = info["cal"], info["case"]
+    if gap is not None:
+        k = info["confined"]
+        c = {**c, "width": float(gap), "depth": k["depth"], "length": k["length"], "spinup": k["spinup"],
+             "sample": k["sample"]}
     p, d = case.params, case.derived
     D = p["grains"]["diameter"]
     dmax = max(k["diameter"] for k in d["size_classes"])
@@ -111,14 +164,17 @@ def render_chute(info: dict, theta: float, run_dir) -> Path:
         gx=math.sin(math.radians(theta)), gz=-math.cos(math.radians(theta)),
         density=p["grains"]["density"], youngs_modulus=p["contact"]["youngs_modulus"],
         poisson_ratio=p["contact"]["poisson_ratio"], restitution=p["contact"]["restitution"],
-        friction=p["contact"]["friction"], timestep=dt,
+        friction=p["contact"]["friction"], wall_friction=p["contact"]["wall_friction"], timestep=dt,
         timestep_fraction=p["numerics"]["timestep_fraction"], skin=0.4 * D,
         settle_steps=steps(c["settle"]), spinup_steps=steps(c["spinup"]),
         sample_steps=dump_every * max(int(round(c["sample"] / c["dump_interval"])), 1),
         dump_every=dump_every, thermo_every=dump_every,
         rolling_model=" rolling_friction cdt" if rolling else "",
-        rolling_property=("fix m5 all property/global coefficientRollingFriction peratomtypepair 1 "
-                          f"{p['contact']['rolling_friction']}") if rolling else "# (no rolling friction)",
+        rolling_property=("fix m5 all property/global coefficientRollingFriction peratomtypepair 2 "
+                          + " ".join([str(p["contact"]["rolling_friction"])] * 4)) if rolling
+        else "# (no rolling friction)",
+        y_boundary="f" if gap else "p",
+        **_wall_lines(gap is not None, " rolling_friction cdt" if rolling else ""),
         **_grain_templates(case, 7919),
     )
     values = {k: (f"{v:.8g}" if isinstance(v, float) else v) for k, v in values.items()}
@@ -127,11 +183,76 @@ def render_chute(info: dict, theta: float, run_dir) -> Path:
     atomic_write(run_dir / "in.chute", render_template(CHUTE_TEMPLATE.read_text(), values))
     meta = {"theta_deg": theta, "D": D, "Lx": Lx, "Ly": Ly, "zbase": zbase, "n_grains": n,
             "timestep": dt, "density": p["grains"]["density"], "material": material(case),
-            "material_from": c["material_from"], "columns": ["id", "type", "x", "y", "z", "vx", "vy", "vz",
-                                                              "radius", "ske_xx", "ske_zz", "ske_xz",
-                                                              "sc_xx", "sc_zz", "sc_xz"]}
+            "material_from": c["material_from"], "gap_D": gap,
+            "columns": CHUTE_COLUMNS + (WALL_COLUMNS if gap else [])}
     atomic_write(run_dir / "chute.json", json.dumps(meta, indent=2))
     return run_dir / "in.chute"
+
+
+SHEAR_TEMPLATE = TEMPLATE.with_name("in.shear.tmpl")
+SHEAR_COLUMNS = ["id", "type", "x", "y", "z", "vx", "vy", "vz", "radius"]
+
+
+def shear_rate(inertia: float, pressure: float, density: float, D: float) -> float:
+    """The shear rate of inertia number I = gdot D / (P / rho_s)^1/2 (GDR MiDi 2004)."""
+    return inertia * math.sqrt(pressure / density) / D
+
+
+def render_shear(info: dict, inertia: float, run_dir) -> Path:
+    """One run of the pressure-imposed plane shear cell at the target inertia number."""
+    c, sh, case = info["cal"], info["shear"], info["case"]
+    p, d = case.params, case.derived
+    D = p["grains"]["diameter"]
+    dmax = max(k["diameter"] for k in d["size_classes"])
+    Lx, Ly = sh["length"] * D, sh["width"] * D
+    zbase, plate = 1.5 * D, 1.5 * D
+    packed = zbase + sh["gap"] * D + plate
+    n = int(C_ESTIMATE * Lx * Ly * packed / d["grain_volume_mean"])
+    ins_h = n * d["grain_volume_mean"] / (0.22 * Lx * Ly)
+    dt = d["timestep"]
+    rho = p["grains"]["density"]
+    gdot = shear_rate(inertia, sh["pressure"], rho, D)
+    steps = lambda t: max(int(round(t / dt)), 1)
+    sample = steps(sh["sample_strain"] / gdot)
+    dump_every = max(sample // int(sh["frames"]), 1)
+    rolling = p["contact"]["rolling_friction"] > 0
+    values = dict(
+        Lx=Lx, Ly=Ly, Hbox=max(0.5 * D + ins_h + 2 * D, 1.6 * packed + 2 * D), zbase=zbase, plate=plate,
+        ins_top=0.5 * D + ins_h + D, ins_bottom=f"{0.6 * dmax:.8g}", n_grains=n,
+        pressure=float(sh["pressure"]), shear_rate=gdot, density=rho,
+        youngs_modulus=p["contact"]["youngs_modulus"], poisson_ratio=p["contact"]["poisson_ratio"],
+        restitution=p["contact"]["restitution"], friction=p["contact"]["friction"], timestep=dt,
+        timestep_fraction=p["numerics"]["timestep_fraction"], skin=0.4 * D,
+        settle_steps=steps(c["settle"]), spinup_steps=steps(sh["spinup_strain"] / gdot),
+        spinup_strain=float(sh["spinup_strain"]), sample_strain=float(sh["sample_strain"]),
+        sample_steps=dump_every * int(sh["frames"]), dump_every=dump_every,
+        thermo_every=max(dump_every // 4, 1),
+        rolling_model=" rolling_friction cdt" if rolling else "",
+        rolling_property=("fix m5 all property/global coefficientRollingFriction peratomtypepair 1 "
+                          f"{p['contact']['rolling_friction']}") if rolling else "# (no rolling friction)",
+        **_grain_templates(case, 15485863),
+    )
+    values = {k: (f"{v:.8g}" if isinstance(v, float) else v) for k, v in values.items()}
+    run_dir = Path(run_dir)
+    (run_dir / "dumps").mkdir(parents=True, exist_ok=True)
+    atomic_write(run_dir / "in.shear", render_template(SHEAR_TEMPLATE.read_text(), values))
+    meta = {"inertia_target": inertia, "pressure": float(sh["pressure"]), "shear_rate": gdot, "D": D,
+            "Lx": Lx, "Ly": Ly, "zbase": zbase, "n_grains": n, "timestep": dt, "density": rho,
+            "material": material(case), "material_from": c["material_from"], "columns": SHEAR_COLUMNS}
+    atomic_write(run_dir / "shear.json", json.dumps(meta, indent=2))
+    return run_dir / "in.shear"
+
+
+def _wall_lines(confined: bool, rolling_model: str) -> dict:
+    """The deck lines of the confining walls (comments when the chute is periodic across)."""
+    if not confined:
+        return dict(wall_front="# (periodic across the flow: no walls)", wall_back="#",
+                    wall_variables="# (no wall forces)", wall_columns="")
+    wall = f"all wall/gran model hertz tangential history{rolling_model} primitive type 2"
+    return dict(wall_front=f"fix wall_front {wall} yplane 0.0 store_force yes",
+                wall_back=f"fix wall_back  {wall} yplane ${{Ly}} store_force yes",
+                wall_variables="\n".join(WALL_FORCE_VARIABLES),
+                wall_columns=" " + " ".join(c if c.startswith("omega") else f"v_{c}" for c in WALL_COLUMNS))
 
 
 def render_wallslide(info: dict, run_dir, theta: float = 20.0) -> Path:
@@ -198,51 +319,79 @@ def deck_sha(path) -> str:
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()[:16]
 
 
+def _kind(run_dir) -> str:
+    """'shear' for a shear-cell run directory, 'chute' for a chute (periodic or confined)."""
+    return "shear" if (Path(run_dir) / "in.shear").is_file() else "chute"
+
+
 def chute_done(run_dir) -> dict | None:
-    """The record of a finished chute run whose deck is the current one, else None (a run
-    of another material or geometry is never reused)."""
+    """The record of a finished chute or shear-cell run whose deck is the current one, else
+    None (a run of another material or geometry is never reused)."""
     run_dir = Path(run_dir)
+    kind = _kind(run_dir)
     try:
-        rec = json.loads((run_dir / "chute.done").read_text())
+        rec = json.loads((run_dir / f"{kind}.done").read_text())
     except (OSError, ValueError):
         return None
-    return rec if rec.get("deck_sha") == deck_sha(run_dir / "in.chute") else None
+    return rec if rec.get("deck_sha") == deck_sha(run_dir / f"in.{kind}") else None
 
 
 def run_chute(run_dir, np_=1, quiet=False) -> Path:
+    """Run the deck of a chute or shear-cell directory unless its finished record is
+    current; the record (deck hash, wall time) is written only after the deck's end marker."""
     run_dir = Path(run_dir)
-    done = run_dir / "chute.done"
+    kind = _kind(run_dir)
+    done = run_dir / f"{kind}.done"
     if chute_done(run_dir):
         return done
     done.unlink(missing_ok=True)
-    for f in (run_dir / "dumps").glob("chute.*.bin"):
+    for f in (run_dir / "dumps").glob(f"{kind}.*.bin"):
         f.unlink()
-    cmd = liggghts_command(np_, "in.chute", {}, "log.chute")
+    cmd = liggghts_command(np_, f"in.{kind}", {}, f"log.{kind}")
     t0 = time.time()
     p = subprocess.run(cmd, cwd=run_dir, capture_output=True, text=True, errors="replace")
-    if p.returncode != 0 or "CHUTE-DONE" not in p.stdout or "ERROR" in p.stdout:
+    marker = f"{kind.upper()}-DONE"
+    if p.returncode != 0 or marker not in p.stdout or "ERROR" in p.stdout:
         err = [ln for ln in p.stdout.splitlines() if "ERROR" in ln]
-        raise RunError(f"chute run in {run_dir} failed: {err[:1] or p.stdout[-500:]}")
-    meta = json.loads((run_dir / "chute.json").read_text())
-    # the wall time lives with the completion record (re-rendering rewrites chute.json)
-    rec = {"deck_sha": deck_sha(run_dir / "in.chute"), "wall_time": time.time() - t0}
+        raise RunError(f"{kind} run in {run_dir} failed: {err[:1] or p.stdout[-500:]}")
+    meta = json.loads((run_dir / f"{kind}.json").read_text())
+    # the wall time lives with the completion record (re-rendering rewrites <kind>.json)
+    rec = {"deck_sha": deck_sha(run_dir / f"in.{kind}"), "wall_time": time.time() - t0}
     atomic_write(done, json.dumps(rec, indent=2))
     if not quiet:
-        print(f"[chute] theta = {meta['theta_deg']:.1f} deg done in {rec['wall_time']:.0f} s", flush=True)
+        what = (f"I = {meta['inertia_target']:g}" if kind == "shear" else
+                f"theta = {meta['theta_deg']:.1f} deg" + (f", gap {meta['gap_D']:g} D" if meta.get("gap_D") else ""))
+        print(f"[{kind}] {what} done in {rec['wall_time']:.0f} s", flush=True)
     return done
 
 
-def run_family(cal_path, out_dir, np_=1, jobs=2, quiet=False) -> list[Path]:
+def run_family(cal_path, out_dir, np_=1, jobs=2, quiet=False) -> dict:
+    """Render and run every run of a calibration: the periodic chutes, the confined
+    chutes ([confined]) and the shear cells ([shear]), ``jobs`` at a time, the longest
+    (slowest shear) first. Returns their directories by kind."""
     info = load_calibration(cal_path)
     out_dir = Path(out_dir)
-    dirs = []
+    dirs = {"chute": [], "confined": [], "shear": []}
     for theta in info["cal"]["inclinations"]:
         d = out_dir / f"theta_{theta:05.2f}"
         render_chute(info, float(theta), d)
-        dirs.append(d)
-    pending = [d for d in dirs if not chute_done(d)]
+        dirs["chute"].append(d)
+    if info["confined"]:
+        for g in info["confined"]["gaps"]:
+            d = out_dir / f"confined_B{g:04.1f}D"
+            render_chute(info, float(info["confined"]["inclination"]), d, gap=float(g))
+            dirs["confined"].append(d)
+    if info["shear"]:
+        for i in sorted(info["shear"]["inertia"]):
+            d = out_dir / f"shear_I{i:.4f}"
+            render_shear(info, float(i), d)
+            dirs["shear"].append(d)
+    every = dirs["shear"] + dirs["chute"] + dirs["confined"]
+    pending = [d for d in every if not chute_done(d)]
     if not quiet:
-        print(f"[chute] {len(pending)} of {len(dirs)} inclinations to run, {jobs} at a time", flush=True)
+        print(f"[calibration] {len(pending)} of {len(every)} runs to do ({len(dirs['chute'])} chutes, "
+              f"{len(dirs['confined'])} confined chutes, {len(dirs['shear'])} shear cells), {jobs} at a time",
+              flush=True)
     with ThreadPoolExecutor(max_workers=jobs) as ex:
         for fut in [ex.submit(run_chute, d, np_, quiet) for d in pending]:
             fut.result()

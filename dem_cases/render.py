@@ -34,20 +34,21 @@ class DeckError(ValueError):
 
 
 # template keys whose value is several deck lines written by the harness itself
-MULTILINE_KEYS = frozenset({"template_fixes", "stress_setup"})
+MULTILINE_KEYS = frozenset({"template_fixes", "stress_setup", "wall_variables"})
 
 # deck expressions of the dump columns named in dem_cases.case.DUMP_COLUMNS/STRESS_COLUMNS
 DUMP_NAMES = {c: c for c in ("id", "type", "x", "y", "z", "vx", "vy", "vz", "radius")}
 DUMP_NAMES.update({"sk_xx": "c_sk[1]", "sk_yy": "c_sk[2]", "sk_zz": "c_sk[3]", "sk_xz": "c_sk[5]",
                    "sc_xx": "c_sc[1]", "sc_yy": "c_sc[2]", "sc_zz": "c_sc[3]", "sc_xz": "c_sc[5]",
                    "wf_x": "v_wf_x", "wf_z": "v_wf_z", "wf_n": "v_wf_n"})
-STRESS_SETUP = [
-    "compute sk all stress/atom ke",
-    "compute sc all stress/atom pair",
+# the force of the front (y = 0) and back (y = B) walls on each grain (walls with
+# store_force yes): along x and z, and normal, positive pushing into the gap
+WALL_FORCE_VARIABLES = [
     "variable wf_x atom f_force_wall_front[1]+f_force_wall_back[1]",
     "variable wf_z atom f_force_wall_front[3]+f_force_wall_back[3]",
     "variable wf_n atom f_force_wall_front[2]-f_force_wall_back[2]",
 ]
+STRESS_SETUP = ["compute sk all stress/atom ke", "compute sc all stress/atom pair", *WALL_FORCE_VARIABLES]
 
 
 def comment_text(text: str) -> str:

@@ -43,7 +43,8 @@ def main(argv=None):
     info = chute.load_calibration(a.calibration)
     name = info["cal"]["name"]
     out = Path(a.out or ROOT / "runs" / "calibration" / name)
-    dirs = chute.run_family(a.calibration, out, jobs=a.jobs)
+    runs = chute.run_family(a.calibration, out, jobs=a.jobs)
+    dirs = runs["chute"]
     profiles, points = [], []
     for d in dirs:
         p = rheology.chute_profiles(d, dz=info["case"].params["grains"]["diameter"])
@@ -53,24 +54,45 @@ def main(argv=None):
         except ValueError as exc:
             print(f"warning: {exc}")
     unsteady = [p["theta_deg"] for p in points if p["flowing"] and not p.get("steady", True)]
-    try:
-        fit = rheology.fit_mu_i(points)
-        fit["fit_points"] = "flowing, steady inclinations"
-    except ValueError as exc:
-        # too few steady flows: the fit over every flowing one is written, and says so
-        print(f"warning: {exc}; fitting every flowing inclination, {len(unsteady)} of them "
-              f"not steady ({', '.join(f'{t:g}' for t in unsteady)} deg): lengthen calibration.spinup")
-        fit = rheology.fit_mu_i(points, require_steady=False)
-        fit["fit_points"] = (f"every flowing inclination; NOT STEADY at {', '.join(f'{t:g}' for t in unsteady)} deg "
-                             f"(mean speed still changing by more than {rheology.STEADY_TOLERANCE:.0%} "
-                             "over the sample): lengthen calibration.spinup")
+    shear = [rheology.shear_cell_point(d) for d in runs["shear"]]
+    # the shear cell sets I and measures mu from the plates' forces: the fit of (3.1) uses
+    # its steady points and the chutes are then an independent check of the law; without
+    # enough of them, the steady chutes; without those, every flowing run, said so
+    candidates = [("steady shear-cell points (pressure-imposed plane shear)", shear, True),
+                  ("flowing, steady inclinations", points, True),
+                  ("every flowing run (shear cell and chutes); NOT ALL STEADY: lengthen the spin-up",
+                   shear + points, False)]
+    for label, pts, steady_only in candidates:
+        try:
+            fit = rheology.fit_mu_i(pts, require_steady=steady_only)
+        except ValueError as exc:
+            if pts:
+                print(f"warning: {label}: {exc}")
+            continue
+        fit["fit_points"] = label
+        break
+    else:
+        raise SystemExit("error: fewer than 3 flowing runs: no fit of (3.1)")
+    fit["shear_unsteady_inertia"] = [p["inertia_target"] for p in shear if not p["steady"]]
+    if fit["fit_points"].startswith("steady shear"):
+        for p in points:
+            if p["flowing"]:
+                law = float(rheology.mu_i(p["I"], fit["mu_s"], fit["mu_2"], fit["I0"]))
+                p["mu_law"] = law
+                p["chute_minus_law_over_se"] = (p["mu"] - law) / max(p["mu_se"], 1e-4)
     fit["unsteady_inclinations_deg"] = unsteady
-    c0 = float(np.mean([p["phi"] for p in points if p["flowing"]]))
+    flowing = [p for p in (shear or points) if p["flowing"] and p.get("steady", True)] or \
+        [p for p in points if p["flowing"]]
+    # c0: the solid fraction of the flows in the linearised range of the law (I <= 0.3),
+    # as in section 3 of the paper
+    low = [p["phi"] for p in flowing if p["I"] <= 0.3] or [p["phi"] for p in flowing]
+    c0 = float(np.mean(low))
     chi = scales.chi_from_mu_i(fit["mu_s"], fit["mu_2"], fit["I0"], c0)
     # uncertainty of chi = (mu_2 - mu_s) / (I0 c0^1/2) from the fit's full covariance (mu_2
     # and I0 are strongly correlated when the inclinations stay in the near-linear range)
     grad = np.array([-1.0, 1.0, -(fit["mu_2"] - fit["mu_s"]) / fit["I0"]]) / (fit["I0"] * math.sqrt(c0))
     dchi = float(math.sqrt(max(grad @ np.array(fit["covariance"]) @ grad, 0.0)))
+    confined = [rheology.confined_wall_friction(d) for d in runs["confined"]]
     mat = chute.material(info["case"])
     chute.render_wallslide(info, out / "wallslide")
     wall = chute.wall_friction(out / "wallslide")
@@ -79,12 +101,26 @@ def main(argv=None):
         "command": f"python scripts/calibrate.py {a.calibration} --write   (make calibrate)",
         "inclinations": points, **fit, "c0": c0, "mu0": fit["mu_s"], "chi": chi, "chi_se": dchi,
         "angle_of_repose_deg": math.degrees(math.atan(fit["mu_s"])),
-        "mu_w": wall["mu_w_effective"], "mu_w_se": wall["mu_w_effective_se"],
+        "shear_cell": shear,
+        "mu_w_sliding": wall["mu_w_effective"], "mu_w_sliding_se": wall["mu_w_effective_se"],
         "mu_w_contact": mat["contact"]["wall_friction"],
-        "mu_w_note": "effective grain-wall friction of the front/back wall material: tangential over "
-                     "normal wall force on a layer sliding down a plane of it at 20 deg",
-        "wall_times_s": [(chute.chute_done(d) or {}).get("wall_time") for d in dirs],
+        "mu_w_sliding_note": "grain-wall friction of the front/back wall material on a layer sliding "
+                             "down a plane of it at 20 deg: tangential over normal wall force",
+        "mu_w_confined": confined,
+        "wall_times_s": {k: [(chute.chute_done(d) or {}).get("wall_time") for d in v] for k, v in runs.items()},
     }
+    if confined:
+        # the wall friction the layer model uses: what the walls mobilise along the flow
+        # in the confined chutes (mean over the gaps; per gap in mu_w_confined)
+        vals = np.array([c["mu_along"] for c in confined])
+        result.update(mu_w=float(vals.mean()), mu_w_se=float(max(np.std(vals, ddof=1) / math.sqrt(len(vals))
+                                                                    if len(vals) > 1 else 0.0,
+                                                                    max(c["mu_along_se"] for c in confined))),
+                      mu_w_note="mobilised wall friction along the flow in chutes confined between walls "
+                                "of the wall material (mean over the gaps of mu_w_confined)")
+    else:
+        result.update(mu_w=wall["mu_w_effective"], mu_w_se=wall["mu_w_effective_se"],
+                      mu_w_note=result["mu_w_sliding_note"])
     atomic_json(out / "calibration.json", result)
     # figures: profiles and mu(I)
     fig, axes = plt.subplots(1, 4, figsize=(12, 3.6), sharey=True)
@@ -107,25 +143,64 @@ def main(argv=None):
     axes[0].legend(fontsize=7)
     fig.suptitle("Depth profiles of the steady inclined flows")
     save_figure(fig, out / "profiles.png")
-    fig, ax = plt.subplots(figsize=(4.5, 3.6))
-    I = np.array([p["I"] for p in points])
-    ax.errorbar(I, [p["mu"] for p in points], xerr=[p["I_se"] for p in points],
-                yerr=[p["mu_se"] for p in points], fmt="ko", ms=4, label="DEM (bulk)")
-    ii = np.linspace(0, max(I.max() * 1.3, 0.05), 200)
+    fig, ax = plt.subplots(figsize=(5.2, 3.8))
+    fl = [p for p in points if p["flowing"]]
+    ax.errorbar([p["I"] for p in fl], [p["mu"] for p in fl], xerr=[p["I_se"] for p in fl],
+                yerr=[p["mu_se"] for p in fl], fmt="ko", ms=4, mfc="w",
+                label="chutes (bulk stress)" + ("; the check" if shear else ""))
+    for steady, mk in ((True, "s"), (False, "x")):
+        sp = [p for p in shear if p["steady"] == steady]
+        if sp:
+            ax.errorbar([p["I"] for p in sp], [p["mu"] for p in sp], xerr=[p["I_se"] for p in sp],
+                        yerr=[p["mu_se"] for p in sp], fmt="r" + mk, ms=5,
+                        label="shear cell (plate forces)" + ("; fitted" if steady else ", not steady"))
+    I_all = np.array([p["I"] for p in fl + shear] or [0.05])
+    ii = np.linspace(0, max(I_all.max() * 1.2, 0.05), 300)
     ax.plot(ii, rheology.mu_i(ii, fit["mu_s"], fit["mu_2"], fit["I0"]), "b-",
             label=rf"(3.1): $\mu_s$={fit['mu_s']:.3f}, $\mu_2$={fit['mu_2']:.3f}, $I_0$={fit['I0']:.3f}")
     ax.plot(ii, fit["mu_s"] + chi * math.sqrt(c0) * ii, "b--", lw=0.8, label=rf"linearised, $\chi$ = {chi:.2f}")
+    if shear:
+        ax.set_xscale("log")
+        ax.set_xlim(min(I_all.min() * 0.7, 0.01), I_all.max() * 1.4)
     ax.set_xlabel("inertia number I")
     ax.set_ylabel(r"$\mu$")
     ax.set_title("mu(I) of the silo material")
-    ax.legend(fontsize=7)
+    ax.legend(fontsize=6.5)
     save_figure(fig, out / "mu_I.png")
+    if confined:
+        fig, axes = plt.subplots(1, 2, figsize=(9, 3.6))
+        cols = plt.cm.plasma(np.linspace(0, 0.8, len(confined)))
+        for c, w in zip(cols, confined):
+            b = w["speed_bins"]
+            lab = f"B = {w['gap_D']:g} D"
+            axes[0].plot([x["speed"] * 1e3 for x in b], [x["mu_along"] for x in b], "o-", color=c, label=lab)
+            axes[0].plot([x["speed"] * 1e3 for x in b], [x["mu_tangential"] for x in b], "^:", color=c, ms=4)
+            axes[1].plot([x["speed"] * 1e3 for x in b], [x["slip_over_speed"] for x in b], "o-", color=c, label=lab)
+        axes[0].axhline(mat["contact"]["wall_friction"], color="k", ls="--", lw=0.8, label="contact coefficient")
+        axes[0].set_xlabel("grain speed along the flow at the wall (mm/s)")
+        axes[0].set_ylabel("wall force ratio")
+        axes[0].set_title("o: along the flow, -F_x/F_n; ^: |F_t|/F_n", fontsize=9)
+        axes[0].legend(fontsize=7)
+        axes[1].axhline(1.0, color="k", ls="--", lw=0.8)
+        axes[1].set_xlabel("grain speed along the flow at the wall (mm/s)")
+        axes[1].set_ylabel("contact-point slip / centre speed (median)")
+        axes[1].set_title("1: sliding without spin; 0: rolling on the wall", fontsize=9)
+        fig.suptitle(f"Wall friction mobilised in the confined chutes ({confined[0]['theta_deg']:g} deg)")
+        save_figure(fig, out / "wall_friction.png")
     if a.write:
         atomic_json(ROOT / "dem_cases" / "calibration" / f"{name}.json", result)
     print(f"calibration {name}: mu_s = {fit['mu_s']:.3f} +- {fit['mu_s_se']:.3f}, mu_2 = {fit['mu_2']:.3f} "
           f"+- {fit['mu_2_se']:.3f}, I0 = {fit['I0']:.3f} +- {fit['I0_se']:.3f}, c0 = {c0:.3f}, "
           f"chi = {chi:.2f} +- {dchi:.2f}; within uncertainty at every inclination: {fit['within_uncertainty']}; "
-          f"effective wall friction {wall['mu_w_effective']:.4f} (contact {mat['contact']['wall_friction']:.4f})")
+          f"wall friction: sliding layer {wall['mu_w_effective']:.4f}, contact {mat['contact']['wall_friction']:.4f}, "
+          f"used {result['mu_w']:.4f} +- {result['mu_w_se']:.4f} ({result['mu_w_note']})")
+    for w in confined:
+        print(f"  confined B = {w['gap_D']:g} D: mobilised along the flow {w['mu_along']:.3f} +- {w['mu_along_se']:.3f}, "
+              f"|F_t|/F_n {w['mu_tangential']:.3f}, sliding share {w['sliding_fraction']:.2f}, "
+              f"slip/speed {w['slip_over_speed_median']:.2f}")
+    for p in shear:
+        print(f"  shear I = {p['I']:.4f} +- {p['I_se']:.4f}: mu = {p['mu']:.3f} +- {p['mu_se']:.3f}, "
+              f"phi = {p['phi']:.3f}, steady {p['steady']}")
 
 
 if __name__ == "__main__":

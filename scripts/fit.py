@@ -117,6 +117,17 @@ def load_calibration(case):
     return None, None
 
 
+def calibrated_mu_w(cal: dict, gap_D: float) -> tuple[float, str]:
+    """The wall friction of a calibration for a silo of gap B = gap_D grain diameters: the
+    friction mobilised along the flow in the confined chute of the nearest gap (the walls
+    mobilise it where it acts), else the calibration's single mu_w."""
+    conf = cal.get("mu_w_confined") or []
+    if conf:
+        w = min(conf, key=lambda c: abs(math.log(c["gap_D"] / gap_D)))
+        return float(w["mu_along"]), f"confined chute at B = {w['gap_D']:g} D"
+    return float(cal["mu_w"]), "calibration mu_w"
+
+
 def deep_verdict(deep, Q, L, b, D, z_min=None) -> dict:
     """The weighted deep-flow fit (model.calibrate.fit_deep_flow) on the rows of fields.h5:
     solid-flux J_max/Q with its block-bootstrap error, rows above z_min (default
@@ -257,7 +268,7 @@ def fit_run(run_dir, z_min=None) -> dict:
     cal, cal_path = load_calibration(case)
     out["layer_rheology"] = layer_rheology(F, p["grains"]["density"], D, L, cal)
     mu0_model = cal["mu0"] if cal else mu0
-    mu_w_model = cal.get("mu_w", mu_w) if cal else mu_w
+    mu_w_model = calibrated_mu_w(cal, B / D)[0] if cal and "mu_w" in cal else mu_w
     out["layer_momentum"] = layer_momentum(F, use, p["grains"]["density"], B, L, D, mu_w_model, mu0_model)
     if cal:
         # the calibrated rheology: the avalanche is then a prediction; chi and mu_w fitted
@@ -265,7 +276,8 @@ def fit_run(run_dir, z_min=None) -> dict:
         av.update(mu0=cal["mu0"], mu0_source=cal_path, chi=cal["chi"], chi_source=cal_path,
                   chi_predicted=cal["chi"], chi_predicted_se=cal.get("chi_se"), mu0_fitted=mu0)
         if "mu_w" in cal:
-            av.update(mu_w=cal["mu_w"], mu_w_source=cal_path)
+            mw, where = calibrated_mu_w(cal, B / D)
+            av.update(mu_w=mw, mu_w_source=f"{cal_path} ({where})")
         fitted = fit_chi(L, K, Q, B, D, av["mu_w"], av["mu0"], use)
         av.update(chi_fitted=fitted["chi"], closure_fit=fitted)
     else:

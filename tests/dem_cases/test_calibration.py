@@ -28,9 +28,26 @@ def test_tiny_calibration(tmp_path):
         # the short sample, 35 %)
         assert p["P_vs_weight_max_rel"] < 0.35
         assert 0.5 < p["phi"] < 0.65
-    assert cal["within_uncertainty"]
+    # the fit says which points it used: steady shear-cell points only when 3 are steady
+    # (the tiny runs are too short to be), else a fallback named as such
+    steady_shear = [p for p in cal["shear_cell"] if p["steady"]]
+    assert cal["fit_points"].startswith("steady shear") == (len(steady_shear) >= 3)
     assert cal["chi"] > 0 and cal["mu_2"] > cal["mu_s"] > 0.2
     # grains sliding on the wall plane: tangential / normal force is the contact's Coulomb
     # coefficient (1 %: a few contacts roll instead of sliding)
-    assert cal["mu_w"] == pytest.approx(cal["mu_w_contact"], rel=0.01)
+    assert cal["mu_w_sliding"] == pytest.approx(cal["mu_w_contact"], rel=0.01)
+    # the shear cell: the plates carry the imposed load (the lid's momentum balance over
+    # the sample; 10 %: the tiny sample's lid still oscillates), and mu lies between the
+    # static friction of such packings and the contact friction plus dilatancy
+    assert len(cal["shear_cell"]) == 3
+    for p in cal["shear_cell"]:
+        assert p["P"] == pytest.approx(p["P_imposed"], rel=0.10)
+        assert 0.25 < p["mu"] < 0.8 and p["I"] > 0
+    # the confined chute: each contact obeys |F_t| <= mu_c F_n, so do the sums; the part
+    # along the flow is at most the whole tangential force
+    (w,) = cal["mu_w_confined"]
+    assert 0 < w["mu_along"] <= w["mu_tangential"] <= w["mu_w_contact"] * (1 + 1e-6)
+    assert 0 <= w["sliding_fraction"] <= 1
+    assert cal["mu_w"] == w["mu_along"]
+    assert (out / "wall_friction.png").is_file()
     assert (out / "mu_I.png").is_file() and (out / "profiles.png").is_file()

@@ -5,7 +5,8 @@ import shutil
 
 import pytest
 
-from dem_cases.case import load_case
+from dem_cases import chute
+from dem_cases.case import CaseError, load_case
 from dem_cases.render import render
 from dem_cases.run import Runner, RunError
 from tests.dem_cases.test_liggghts import CASE, ROOT
@@ -174,3 +175,21 @@ def test_wall_slide_reports_its_own_inclination(tmp_path):
     assert "theta = 17.5 deg" in deck
     gx = float(next(ln.split()[3] for ln in deck.splitlines() if ln.startswith("variable gx")))
     assert gx == pytest.approx(math.sin(math.radians(17.5)), rel=1e-7)
+
+
+def test_calibration_tables_are_checked(tmp_path):
+    """Bad [shear] and [confined] values are refused with the key, the value and the range."""
+    base = (ROOT / "dem_cases" / "calibration" / "glass-tiny.toml").read_text()
+    for old, new, msg in (("inertia = [0.1, 0.2, 0.4]", "inertia = [0.1, 5.0]", r"shear.inertia .* \[0.001, 2\]"),
+                          ("gap = 8.0", "gap = 3.0", "gap = 3.0"),
+                          ("pressure = 100.0", "pressure = -1.0", "shear.pressure = -1.0"),
+                          ("gaps = [5.0]", "gaps = [1.0]", r"confined.gaps .* \[2, 30\]"),
+                          ("inclination = 30.0", "inclination = 70.0", r"confined.inclination = 70.0")):
+        assert old in base
+        f = tmp_path / "bad.toml"
+        f.write_text(base.replace(old, new))
+        with pytest.raises(CaseError, match=msg):
+            chute.load_calibration(f)
+    f.write_text(base + "\n[extra]\nx = 1\n")
+    with pytest.raises(CaseError, match="optional tables"):
+        chute.load_calibration(f)

@@ -28,3 +28,15 @@ def test_chi_and_wall_friction_come_back_from_depth_and_slope():
     assert r["mu_w"] == pytest.approx(0.15, rel=0.02)
     assert r["at_bound"] == []
     assert r["chi2_dof"] < 1e-4
+
+
+def test_calibrated_wall_friction_of_the_nearest_gap():
+    """The model's mu_w for a silo is the friction mobilised in the confined chute of the
+    nearest gap (in ratio), else the calibration's single value."""
+    from scripts.fit import calibrated_mu_w
+    cal = {"mu_w": 0.2, "mu_w_confined": [{"gap_D": 4.0, "mu_along": 0.11}, {"gap_D": 5.0, "mu_along": 0.12},
+                                          {"gap_D": 8.0, "mu_along": 0.14}]}
+    assert calibrated_mu_w(cal, 5.0) == (0.12, "confined chute at B = 5 D")
+    assert calibrated_mu_w(cal, 6.5)[0] == 0.14     # 6.5/5 = 1.3 > 8/6.5 = 1.23
+    assert calibrated_mu_w(cal, 3.3)[0] == 0.11
+    assert calibrated_mu_w({"mu_w": 0.2}, 5.0) == (0.2, "calibration mu_w")
