@@ -266,8 +266,8 @@ def core_shear_rate(z, u, lo, hi) -> tuple[float, float]:
 
 def shear_cell_point(run_dir) -> dict:
     """One (I, mu) point of the shear cell with its errors and its steadiness: the plates'
-    mu (both halves of the sample must agree within 2 combined standard errors) and the
-    core shear rate (both halves within STEADY_TOLERANCE)."""
+    mu (both halves of the sample agree), the core shear rate (both halves within
+    STEADY_TOLERANCE) and the lid's load (the plates carry the imposed normal stress)."""
     run_dir = Path(run_dir)
     meta = json.loads((run_dir / "shear.json").read_text())
     D, rho = meta["D"], meta["density"]
@@ -287,7 +287,10 @@ def shear_cell_point(run_dir) -> dict:
     I = gdot * D / math.sqrt(pf["P"] / rho)
     I_se = I * math.hypot(gdot_se / gdot, 0.5 * pf["P_se"] / pf["P"]) if gdot > 0 else float("nan")
     d_mu = abs(pf["mu_halves"][0] - pf["mu_halves"][1])
-    mu_steady = d_mu <= 2 * math.hypot(*pf["mu_halves_se"])
+    # mu steady: the halves agree within two combined standard errors, or within the
+    # relative change STEADY_TOLERANCE (the block errors of a slowly fluctuating packing
+    # are themselves uncertain)
+    mu_steady = d_mu <= max(2 * math.hypot(*pf["mu_halves_se"]), STEADY_TOLERANCE * abs(pf["mu"]))
     rate_change = (halves[1] - halves[0]) / gdot if gdot > 0 else float("nan")
     gap = lid - 0.75 * D - meta["zbase"]
     # a lid still dilating or compacting is pushed by less or more than its load: steady

@@ -89,7 +89,8 @@ def load_calibration(path) -> dict:
 
 # [shear]: the pressure-imposed plane shear cell (dem_cases/template/in.shear.tmpl)
 SHEAR_KEYS = {"inertia": list, "pressure": float, "length": float, "width": float, "gap": float,
-              "spinup_strain": float, "sample_strain": float, "frames": float}
+              "spinup_strain": float, "sample_strain": float, "min_spinup_time": float,
+              "min_sample_time": float, "frames": float}
 # [confined]: the chute between two plane walls of the front/back wall material
 CONFINED_KEYS = {"gaps": list, "inclination": float, "depth": float, "length": float, "spinup": float,
                  "sample": float}
@@ -213,7 +214,12 @@ def render_shear(info: dict, inertia: float, run_dir) -> Path:
     rho = p["grains"]["density"]
     gdot = shear_rate(inertia, sh["pressure"], rho, D)
     steps = lambda t: max(int(round(t / dt)), 1)
-    sample = steps(sh["sample_strain"] / gdot)
+    # strain units, but no shorter than the minimum times (fast shear is cheap, and the
+    # lid needs time to dilate the layer to its steady gap)
+    spinup_t = max(sh["spinup_strain"] / gdot, sh["min_spinup_time"])
+    sample_t = max(sh["sample_strain"] / gdot, sh["min_sample_time"])
+    sample = steps(sample_t)
+    m_grain = rho * d["grain_volume_mean"]
     dump_every = max(sample // int(sh["frames"]), 1)
     rolling = p["contact"]["rolling_friction"] > 0
     values = dict(
@@ -223,8 +229,9 @@ def render_shear(info: dict, inertia: float, run_dir) -> Path:
         youngs_modulus=p["contact"]["youngs_modulus"], poisson_ratio=p["contact"]["poisson_ratio"],
         restitution=p["contact"]["restitution"], friction=p["contact"]["friction"], timestep=dt,
         timestep_fraction=p["numerics"]["timestep_fraction"], skin=0.4 * D,
-        settle_steps=steps(c["settle"]), spinup_steps=steps(sh["spinup_strain"] / gdot),
-        spinup_strain=float(sh["spinup_strain"]), sample_strain=float(sh["sample_strain"]),
+        settle_steps=steps(c["settle"]), spinup_steps=steps(spinup_t),
+        spinup_strain=gdot * spinup_t, sample_strain=gdot * sample_t,
+        lid_relaxation=1.0 / gdot, lid_damping=m_grain * gdot,
         sample_steps=dump_every * int(sh["frames"]), dump_every=dump_every,
         thermo_every=max(dump_every // 4, 1),
         rolling_model=" rolling_friction cdt" if rolling else "",
