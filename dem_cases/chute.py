@@ -28,7 +28,7 @@ import subprocess
 import sys
 import time
 import tomllib
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import ThreadPoolExecutor, as_completed
 from pathlib import Path
 
 from .case import C_ESTIMATE, CaseError, load_case
@@ -399,9 +399,14 @@ def run_family(cal_path, out_dir, np_=1, jobs=2, quiet=False) -> dict:
         print(f"[calibration] {len(pending)} of {len(every)} runs to do ({len(dirs['chute'])} chutes, "
               f"{len(dirs['confined'])} confined chutes, {len(dirs['shear'])} shear cells), {jobs} at a time",
               flush=True)
+    t0 = time.time()
     with ThreadPoolExecutor(max_workers=jobs) as ex:
-        for fut in [ex.submit(run_chute, d, np_, quiet) for d in pending]:
+        futs = [ex.submit(run_chute, d, np_, quiet) for d in pending]
+        for k, fut in enumerate(as_completed(futs), 1):
             fut.result()
+            if not quiet:
+                el = time.time() - t0
+                print(f"[calibration] {k} of {len(pending)} runs done, wall {el / 60:.1f} min", flush=True)
     return dirs
 
 
