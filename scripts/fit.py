@@ -286,14 +286,27 @@ def fit_run(run_dir, z_min=None) -> dict:
                   chi_source="fitted with mu_w to h(x) and the surface angle (no calibration)",
                   mu_w_source="fitted with chi to h(x) and the surface angle (no calibration)")
     m = layer_model(L, K, Q, B, D, av["mu_w"], av["mu0"], av["chi"])
-    qm, km, qd, kd = [], [], [], []
+    qm, km, qd, kd, per = [], [], [], [], []
     for w in use:
-        q_, k_, _ = model_profiles(m, w)
+        q_, k_, dm = model_profiles(m, w)
         qm.append(q_)
         km.append(k_)
         qd.append(w["q"])
         kd.append(w["k"])
+        # the done-when's two numbers per window: the surface angle and the peak of k(x),
+        # model (no fitted parameter when calibrated) against DEM
+        k_dem = float(np.nanmax(w["k"])) if np.any(np.isfinite(w["k"])) else float("nan")
+        per.append({"H": float(w["attrs"]["H"]), "angle_dem_deg": math.degrees(float(w["attrs"]["alpha"])),
+                    "angle_model_deg": math.degrees(model_surface_angle(m, dm)),
+                    "k_max_dem": k_dem, "k_max_model": float(np.nanmax(k_))})
+    dang = np.array([x["angle_model_deg"] - x["angle_dem_deg"] for x in per])
+    kr = np.array([x["k_max_model"] / x["k_max_dem"] for x in per])
     av.update({
+        "per_window": per,
+        "angle_model_minus_dem_deg": float(np.nanmean(dang)),
+        "k_max_model_over_dem": float(np.nanmean(kr)),
+        # the criterion: surface angle within 1.5 deg and k_max within 25 % in the mean
+        "prediction_matches": bool(abs(np.nanmean(dang)) <= 1.5 and abs(np.nanmean(kr) - 1) <= 0.25),
         "Qhat": m.Qhat, "h_a": m.h_a, "S_a": m.S_a,
         "I_max": scales.max_inertia_number(Q, B, D, av["mu_w"], av["mu0"], av["chi"], c0),
         "nrms_q": nrms(np.concatenate(qm), np.concatenate(qd)),

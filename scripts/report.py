@@ -493,6 +493,12 @@ def write_index(out_dir, fit, figs):
                                                               if c.get("at_bound") else ""))(av["closure_fit"]) if av.get("closure_fit")
              else f"{av['chi_fitted']:.3g}"),
             ("NRMS q, k", f"{av['nrms_q']:.3f}, {av['nrms_k']:.3f}"),
+            *([("surface angle, model - DEM, per window (deg); k_max model / DEM",
+                ", ".join(f"{x['angle_model_deg'] - x['angle_dem_deg']:+.1f}" for x in av["per_window"])
+                + "; " + ", ".join(f"{x['k_max_model'] / x['k_max_dem']:.2f}" for x in av["per_window"])
+                + ("; MATCHES (within 1.5 deg and 25 %)" if av["prediction_matches"]
+                   else "; does NOT match (1.5 deg, 25 %): see the momentum balance for the closure that fails"))]
+              if av.get("per_window") else []),
             ("NRMS q from the total flux over the layer (no V0 subtracted)", f"{av.get('nrms_q_flux', float('nan')):.3f}"),
         ]
         st = av.get("stationarity")
