@@ -129,7 +129,7 @@ reference: | $(VENV)/.installed
 	@echo "reference report: reports/reference/index.html"
 
 # ----------------------------------------------------------------- calibration
-# regenerates the committed dem_cases/calibration/glass.json (about 15 min on 2 cores)
+# regenerates the committed dem_cases/calibration/glass.json (shear cell, chutes, confined chutes: about 25 min on 2 cores)
 calibrate: deps
 	$(PY) scripts/calibrate.py dem_cases/calibration/glass.toml --write
 
