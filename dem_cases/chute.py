@@ -49,18 +49,7 @@ def load_calibration(path) -> dict:
     if "calibration" not in raw or not set(raw) <= {"calibration", "shear", "confined"}:
         raise CaseError(f"{path}: expected a table [calibration] and the optional tables [shear] "
                         f"and [confined], got {sorted(raw)}")
-    c = raw["calibration"]
-    for k in c:
-        if k not in KEYS:
-            raise CaseError(f"unknown key calibration.{k}; allowed keys are {', '.join(KEYS)}")
-    for k, t in KEYS.items():
-        if k not in c:
-            raise CaseError(f"missing required key calibration.{k}")
-        v = c[k]
-        if t is float and (isinstance(v, bool) or not isinstance(v, (int, float)) or not v > 0):
-            raise CaseError(f"calibration.{k} = {v!r}: expected a positive number")
-        if t is str and not isinstance(v, str):
-            raise CaseError(f"calibration.{k} = {v!r}: expected a string")
+    c = _checked_table(raw["calibration"], "calibration", KEYS)
     inc = c["inclinations"]
     if not inc or any(isinstance(a, bool) or not isinstance(a, (int, float)) or not 5 <= a <= 45 for a in inc):
         raise CaseError(f"calibration.inclinations = {inc!r}: angles in [5, 45] degrees expected")
@@ -97,6 +86,8 @@ CONFINED_KEYS = {"gaps": list, "inclination": float, "depth": float, "length": f
 
 
 def _checked_table(t: dict, name: str, keys: dict) -> dict:
+    """The table [name] with exactly the keys of ``keys`` (name -> float, str or list), each
+    of its type; a float must be positive."""
     for k in t:
         if k not in keys:
             raise CaseError(f"unknown key {name}.{k}; allowed keys are {', '.join(keys)}")
@@ -108,6 +99,8 @@ def _checked_table(t: dict, name: str, keys: dict) -> dict:
             raise CaseError(f"{name}.{k} = {v!r}: expected a positive number")
         if typ is list and not isinstance(v, list):
             raise CaseError(f"{name}.{k} = {v!r}: expected a list")
+        if typ is str and not isinstance(v, str):
+            raise CaseError(f"{name}.{k} = {v!r}: expected a string")
     return dict(t)
 
 
