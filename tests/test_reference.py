@@ -55,3 +55,27 @@ def test_planned_deep_rows_match_the_measured_ones(case):
     rule = deep_rows_top(*fit["H_steady"], fit["L"])
     assert abs(rule - measured) < 0.15 * fit["L"]
     assert measured < derived["deep_rows_top_estimate"] + 0.15 * fit["L"]
+
+
+@pytest.mark.parametrize("case", CASES, ids=[c.name for c in CASES])
+def test_per_window_prediction_is_that_of_the_fields(case):
+    """avalanche.per_window pairs each descent window of fields.h5 (by its height H) with
+    the model: its DEM surface angle is the window's own alpha, its DEM k_max the peak of
+    the window's k(x), and prediction_matches is the 1.5 deg / 25 % test on the means."""
+    import math
+    import numpy as np
+    from scripts.silo_io import load_fields, windows
+    fit = json.loads((case / "fit.json").read_text())
+    per = fit.get("avalanche", {}).get("per_window")
+    if not per:
+        pytest.skip(f"{case.name}: no layer prediction (status {fit.get('avalanche', {}).get('status')})")
+    wins = {round(float(w["attrs"]["H"]), 9): w for w in windows(load_fields(case / "fields.h5"))}
+    for x in per:
+        w = wins[round(x["H"], 9)]
+        # the same numbers written twice: equal to rounding
+        assert x["angle_dem_deg"] == pytest.approx(math.degrees(float(w["attrs"]["alpha"])), rel=1e-9)
+        assert x["k_max_dem"] == pytest.approx(float(np.nanmax(w["k"])), rel=1e-9)
+        assert x["k_max_model"] > 0 and 0 < x["angle_model_deg"] < 90
+    dang = np.mean([x["angle_model_deg"] - x["angle_dem_deg"] for x in per])
+    kr = np.mean([x["k_max_model"] / x["k_max_dem"] for x in per])
+    assert fit["avalanche"]["prediction_matches"] == bool(abs(dang) <= 1.5 and abs(kr - 1) <= 0.25)
