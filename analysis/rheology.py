@@ -280,8 +280,10 @@ def shear_cell_point(run_dir) -> dict:
     lo, hi = meta["zbase"] + PLATE_CLEARANCE * D, lid - 0.75 * D - PLATE_CLEARANCE * D
     prof = shear_profile(run_dir, files)
     gdot, gdot_se = core_shear_rate(prof["z"], prof["u"], lo, hi)
-    halves = [core_shear_rate(*(lambda p: (p["z"], p["u"]))(shear_profile(run_dir, part)), lo, hi)[0]
-              for part in (files[:len(files) // 2], files[len(files) // 2:])]
+    halves = []
+    for part in (files[:len(files) // 2], files[len(files) // 2:]):
+        h = shear_profile(run_dir, part)
+        halves.append(core_shear_rate(h["z"], h["u"], lo, hi)[0])
     core = (prof["z"] > lo) & (prof["z"] < hi)
     phi = prof["phi"][core]
     I = gdot * D / math.sqrt(pf["P"] / rho)

@@ -131,6 +131,24 @@ CHUTE_COLUMNS = ["id", "type", "x", "y", "z", "vx", "vy", "vz", "radius", "ske_x
 WALL_COLUMNS = ["omegax", "omegay", "omegaz", "wf_x", "wf_z", "wf_n"]
 
 
+def _contact_values(case, n_types: int) -> dict:
+    """The deck values of the case's material shared by the chute, shear-cell and
+    wall-slide decks: grain density, contact law, time step and skin, and the rolling
+    friction over ``n_types`` material types (every pair the same coefficient)."""
+    p, d = case.params, case.derived
+    c = p["contact"]
+    rolling = c["rolling_friction"] > 0
+    return dict(
+        density=p["grains"]["density"], youngs_modulus=c["youngs_modulus"], poisson_ratio=c["poisson_ratio"],
+        restitution=c["restitution"], friction=c["friction"], wall_friction=c["wall_friction"],
+        timestep=d["timestep"], timestep_fraction=p["numerics"]["timestep_fraction"],
+        skin=0.4 * p["grains"]["diameter"],
+        rolling_model=" rolling_friction cdt" if rolling else "",
+        rolling_property=(f"fix m5 all property/global coefficientRollingFriction peratomtypepair {n_types} "
+                          + " ".join([str(c["rolling_friction"])] * n_types ** 2)) if rolling
+        else "# (no rolling friction)")
+
+
 def render_chute(info: dict, theta: float, run_dir, gap: float | None = None) -> Path:
     """One chute run: periodic across the flow, or with ``gap`` (in grain diameters)
     confined between two plane walls of the front/back wall material, with the per-grain
@@ -151,24 +169,17 @@ def render_chute(info: dict, theta: float, run_dir, gap: float | None = None) ->
     dt = d["timestep"]
     steps = lambda t: max(int(round(t / dt)), 1)
     dump_every = steps(c["dump_interval"])
-    rolling = p["contact"]["rolling_friction"] > 0
+    mat = _contact_values(case, 2)
     values = dict(
         Lx=Lx, Ly=Ly, Hbox=0.5 * D + ins_h + 2 * D, zbase=zbase, ins_top=0.5 * D + ins_h + D,
         ins_bottom=f"{0.6 * dmax:.8g}", n_grains=n, theta=theta,
         gx=math.sin(math.radians(theta)), gz=-math.cos(math.radians(theta)),
-        density=p["grains"]["density"], youngs_modulus=p["contact"]["youngs_modulus"],
-        poisson_ratio=p["contact"]["poisson_ratio"], restitution=p["contact"]["restitution"],
-        friction=p["contact"]["friction"], wall_friction=p["contact"]["wall_friction"], timestep=dt,
-        timestep_fraction=p["numerics"]["timestep_fraction"], skin=0.4 * D,
         settle_steps=steps(c["settle"]), spinup_steps=steps(c["spinup"]),
         sample_steps=dump_every * max(int(round(c["sample"] / c["dump_interval"])), 1),
         dump_every=dump_every, thermo_every=dump_every,
-        rolling_model=" rolling_friction cdt" if rolling else "",
-        rolling_property=("fix m5 all property/global coefficientRollingFriction peratomtypepair 2 "
-                          + " ".join([str(p["contact"]["rolling_friction"])] * 4)) if rolling
-        else "# (no rolling friction)",
+        **mat,
         y_boundary="f" if gap else "p",
-        **_wall_lines(gap is not None, " rolling_friction cdt" if rolling else ""),
+        **_wall_lines(gap is not None, mat["rolling_model"]),
         **_grain_templates(case, 7919),
     )
     values = {k: (f"{v:.8g}" if isinstance(v, float) else v) for k, v in values.items()}
@@ -214,22 +225,16 @@ def render_shear(info: dict, inertia: float, run_dir) -> Path:
     sample = steps(sample_t)
     m_grain = rho * d["grain_volume_mean"]
     dump_every = max(sample // int(sh["frames"]), 1)
-    rolling = p["contact"]["rolling_friction"] > 0
     values = dict(
         Lx=Lx, Ly=Ly, Hbox=max(0.5 * D + ins_h + 2 * D, 1.6 * packed + 2 * D), zbase=zbase, plate=plate,
         ins_top=0.5 * D + ins_h + D, ins_bottom=f"{0.6 * dmax:.8g}", n_grains=n,
-        pressure=float(sh["pressure"]), shear_rate=gdot, density=rho,
-        youngs_modulus=p["contact"]["youngs_modulus"], poisson_ratio=p["contact"]["poisson_ratio"],
-        restitution=p["contact"]["restitution"], friction=p["contact"]["friction"], timestep=dt,
-        timestep_fraction=p["numerics"]["timestep_fraction"], skin=0.4 * D,
+        pressure=float(sh["pressure"]), shear_rate=gdot,
         settle_steps=steps(c["settle"]), spinup_steps=steps(spinup_t),
         spinup_strain=gdot * spinup_t, sample_strain=gdot * sample_t,
         lid_relaxation=1.0 / gdot, lid_damping=m_grain * gdot,
         sample_steps=dump_every * int(sh["frames"]), dump_every=dump_every,
         thermo_every=max(dump_every // 4, 1),
-        rolling_model=" rolling_friction cdt" if rolling else "",
-        rolling_property=("fix m5 all property/global coefficientRollingFriction peratomtypepair 1 "
-                          f"{p['contact']['rolling_friction']}") if rolling else "# (no rolling friction)",
+        **_contact_values(case, 1),
         **_grain_templates(case, 15485863),
     )
     values = {k: (f"{v:.8g}" if isinstance(v, float) else v) for k, v in values.items()}
@@ -266,19 +271,12 @@ def render_wallslide(info: dict, run_dir, theta: float = 20.0) -> Path:
     ins_h = n * d["grain_volume_mean"] / (0.22 * Lx * Ly)
     dt = d["timestep"]
     steps = lambda t: max(int(round(t / dt)), 1)
-    rolling = p["contact"]["rolling_friction"] > 0
     values = dict(
         Lx=Lx, Ly=Ly, Hbox=0.5 * D + ins_h + 2 * D, ins_top=0.5 * D + ins_h + D,
         ins_bottom=f"{0.6 * dmax:.8g}", n_grains=n, theta=theta,
         gx=math.sin(math.radians(theta)), gz=-math.cos(math.radians(theta)),
-        density=p["grains"]["density"], youngs_modulus=p["contact"]["youngs_modulus"],
-        poisson_ratio=p["contact"]["poisson_ratio"], restitution=p["contact"]["restitution"],
-        friction=p["contact"]["friction"], wall_friction=p["contact"]["wall_friction"], timestep=dt,
-        skin=0.4 * D, settle_steps=steps(0.25), slide_steps=steps(0.3), thermo_every=steps(0.005),
-        rolling_model=" rolling_friction cdt" if rolling else "",
-        rolling_property=("fix m5 all property/global coefficientRollingFriction peratomtypepair 2 "
-                          + " ".join([str(p["contact"]["rolling_friction"])] * 4)) if rolling
-        else "# (no rolling friction)",
+        settle_steps=steps(0.25), slide_steps=steps(0.3), thermo_every=steps(0.005),
+        **_contact_values(case, 2),
         **_grain_templates(case, 104729),
     )
     values = {k: (f"{v:.8g}" if isinstance(v, float) else v) for k, v in values.items()}
