@@ -135,55 +135,76 @@ def verdicts(run_dirs, fits, tmp):
                          "and W of the deep flow, q and k of the avalanching layer."))
             out["size_ladder"]["nrms"] = {k: [(fits[i].get("nrms") or {}).get(k) for i in sel] for k in keys}
 
-    # 2. K against B and D at one L/D: the paper's question (section 4.1)
+    # 2. K against B and D: the paper's question (section 4.1). The verdict comes from the
+    # width with two gaps and two grain sizes (B and D apart); every other width with two
+    # gaps or more is a gap series of its own (fixed D: K = lambda B against K = kappa D,
+    # i.e. K growing with B or not), fitted and drawn beside it
     groups = {}
     for i in np.flatnonzero(usable & (swf == 0.5)):
         groups.setdefault(round(LD[i]), []).append(i)
+    series = {ld: np.array(sorted(g, key=lambda i: (B[i], D[i])))
+              for ld, g in sorted(groups.items()) if len(set(np.round(BD[g], 2))) >= 2}
     kbd = None
-    for ld, g in sorted(groups.items(), key=lambda kv: -len(kv[1])):
+    for ld, g in sorted(series.items(), key=lambda kv: -len(kv[1])):
         if len(set(B[g])) >= 2 and len(set(D[g])) >= 2 and len(g) >= 3:
-            kbd = (ld, np.array(g))
+            kbd = ld
             break
-    if kbd:
-        ld, g = kbd
-        res = {"L_over_D": ld, "cases": [fits[i]["case"] for i in g]}
+    fits_by_ld = {}
+    for ld, g in series.items():
+        res = {"L_over_D": ld, "cases": [fits[i]["case"] for i in g],
+               "B_over_D": BD[g].tolist(), "grain_sizes": len(set(D[g]))}
         for name in K:
             ok = np.isfinite(K[name][g]) & np.isfinite(Kse[name][g])
-            if ok.sum() >= 3:
+            if ok.sum() >= 2:
                 res[name] = ladder.scaling_models(B[g][ok], D[g][ok], K[name][g][ok], Kse[name][g][ok])
-        out["K_B_D"] = res
+        fits_by_ld[ld] = res
+    if kbd is not None:
+        out["K_B_D"] = dict(fits_by_ld[kbd])
+    if fits_by_ld:
+        out.setdefault("K_B_D", {})["by_L_over_D"] = {str(ld): r for ld, r in fits_by_ld.items()}
         fig, axes = plt.subplots(1, 2, figsize=(8, 3.4))
-        for name, st in zip(K, ("ko", "gs")):
-            axes[0].errorbar(BD[g], K[name][g] / B[g], yerr=Kse[name][g] / B[g], fmt=st, ms=4,
-                             capsize=2, label=f"K {name}")
-            axes[1].errorbar(BD[g], K[name][g] / D[g], yerr=Kse[name][g] / D[g], fmt=st, ms=4,
-                             capsize=2, label=f"K {name}")
-        for i in g:
-            axes[1].annotate(f"D = {D[i] * 1e3:.2f} mm", (BD[i], K["origin"][i] / D[i]), fontsize=6,
-                             xytext=(3, -9), textcoords="offset points")
+        colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+        for c, (ld, g) in zip(colours, series.items()):
+            for name, st, dx in zip(K, ("o", "s"), (0.0, 0.08)):
+                lab = f"L/D = {ld}, K {name}"
+                axes[0].errorbar(BD[g] + dx, K[name][g] / B[g], yerr=Kse[name][g] / B[g], fmt=st, ms=4,
+                                 capsize=2, color=c, mfc=c if name == "origin" else "none", label=lab)
+                axes[1].errorbar(BD[g] + dx, K[name][g] / D[g], yerr=Kse[name][g] / D[g], fmt=st, ms=4,
+                                 capsize=2, color=c, mfc=c if name == "origin" else "none")
+            for i in g:
+                if len(set(D[g])) >= 2:
+                    axes[1].annotate(f"D = {D[i] * 1e3:.2f} mm", (BD[i], K["origin"][i] / D[i]),
+                                     fontsize=6, xytext=(3, -9), textcoords="offset points")
         axes[0].set_xlabel("B / D")
         axes[0].set_ylabel("K / B (constant if K scales with B)")
         axes[1].set_xlabel("B / D")
         axes[1].set_ylabel("K / D (a function of B/D if K = D f(B/D))")
         axes[0].axhline(PAPER_LAMBDA, color="b", ls="--", lw=0.8)
-        axes[0].legend(fontsize=7)
-        fig.suptitle(f"Does K scale with B or with D? (L/D = {ld})", fontsize=9)
+        axes[0].legend(fontsize=6)
+        fig.suptitle("Does K scale with B or with D? (filled: K through the origin; open: with a "
+                     "virtual origin)", fontsize=9)
         save_figure(fig, tmp / "K_B_D.png")
-        figs.append(("K_B_D.png", "K/B and K/D against B/D for the runs at one L/D: K = lambda B "
-                     "makes the left panel flat; K = kappa D makes the right one flat; runs at one B "
-                     "and two D separate the two."))
-        rows = []
-        for name in K:
-            mods = res.get(name, {}).get("models", {})
-            for m, v in mods.items():
-                ps = ", ".join(f"{p} = {_fmt(v['params'][p], v['stderr'][p], 1e3 if p in ('K0', ) else 1.0)}"
-                               + (" mm" if p == "K0" else "") for p in v["params"])
-                rows.append(f"<tr><td>{html.escape(name)}</td><td>{html.escape(m)}</td><td>{html.escape(ps)}</td>"
-                            f"<td>{v['chi2_dof']:.2f}</td><td>{res[name]['delta_aic'][m]:.1f}</td></tr>")
-        pref = "; ".join(f"K {name}: {res[name]['preferred']}" for name in K if res.get(name))
-        parts.append(f"<h2>K against B and D (L/D = {ld})</h2><p>{html.escape('Runs ' + ', '.join(res['cases']) + '. Preferred (lowest Akaike criterion): ' + pref + '.')}</p>"
-                     "<table><tr><th>K</th><th>model</th><th>parameters</th><th>chi^2/dof</th><th>delta AIC</th></tr>"
-                     + "\n".join(rows) + "</table>")
+        figs.append(("K_B_D.png", "K/B and K/D against B/D, one colour per width: K = lambda B makes "
+                     "the left panel flat; K = kappa D makes the right one flat; runs at one B and "
+                     "two D separate the two."))
+        for ld, res in fits_by_ld.items():
+            rows = []
+            for name in K:
+                mods = res.get(name, {}).get("models", {})
+                for m, v in mods.items():
+                    ps = ", ".join(f"{p} = {_fmt(v['params'][p], v['stderr'][p], 1e3 if p in ('K0', ) else 1.0)}"
+                                   + (" mm" if p == "K0" else "") for p in v["params"])
+                    chi = "-" if not math.isfinite(v["chi2_dof"]) else f"{v['chi2_dof']:.2f}"
+                    rows.append(f"<tr><td>{html.escape(name)}</td><td>{html.escape(m)}</td><td>{html.escape(ps)}</td>"
+                                f"<td>{chi}</td><td>{res[name]['delta_aic'][m]:.1f}</td></tr>")
+            pref = "; ".join(f"K {name}: {res[name]['preferred']}" for name in K if res.get(name))
+            role = ("the verdict (gaps and grain sizes)" if ld == kbd else
+                    "gap series at one grain size: K = lambda B against K = kappa D tells whether K grows with B")
+            parts.append(f"<h2>K against B and D (L/D = {ld}; {html.escape(role)})</h2><p>"
+                         + html.escape("Runs " + ", ".join(res["cases"]) + ". Preferred (lowest Akaike "
+                                       "criterion): " + (pref or "none fitted") + ".") + "</p>"
+                         "<table><tr><th>K</th><th>model</th><th>parameters</th><th>chi^2/dof</th><th>delta AIC</th></tr>"
+                         + "\n".join(rows) + "</table>")
 
     # 3. side-wall control: pairs differing only in contact.side_wall_friction
     pairs = []

@@ -84,15 +84,19 @@ def _fake_run(d, name, L, B, D, K, K_se, swf=0.5, peak=-0.0025):
 
 def test_campaign_verdicts_on_synthetic_runs(tmp_path):
     # a ladder at B = 5 D with lambda = 0.26 + 1.5 D/L exactly, a B-D set at L = 30 D with
-    # K = 0.26 B, and a side-wall pair whose speed peaks sit 2.5 mm and 0.5 mm from the wall
+    # K = 0.26 B, a gap series at L = 60 D (B = 5 D, 8 D, one grain size) whose K is
+    # independent of B, and a side-wall pair whose speed peaks sit 2.5 mm and 0.5 mm from
+    # the wall
     runs = []
-    for LD in (20, 30, 45):
+    for LD in (20, 30, 45, 60):
         L = LD * 1e-3
         lam = 0.26 + 1.5 / LD
         runs.append(_fake_run(tmp_path / f"l{LD}", f"l{LD}", L, 0.005, 0.001, lam * 0.005, 1e-5))
     lam30 = 0.26 + 1.5 / 30
     runs.append(_fake_run(tmp_path / "b4", "b4", 0.030, 0.004, 0.001, lam30 * 0.004, 1e-5))
     runs.append(_fake_run(tmp_path / "d125", "d125", 0.0375, 0.005, 0.00125, lam30 * 0.005, 1e-5))
+    lam60 = 0.26 + 1.5 / 60
+    runs.append(_fake_run(tmp_path / "l60b8", "l60b8", 0.060, 0.008, 0.001, lam60 * 0.005, 1e-5))
     smooth = _fake_run(tmp_path / "sw0", "sw0", 0.030, 0.005, 0.001, lam30 * 0.005 * 1.1, 1e-5,
                        swf=0.0, peak=-0.0005)
     runs.append(smooth)
@@ -103,6 +107,16 @@ def test_campaign_verdicts_on_synthetic_runs(tmp_path):
     ex = out["size_ladder"]["origin"]["extrapolation"]
     assert ex["lambda_inf"] == pytest.approx(0.26, abs=1e-9)
     assert out["K_B_D"]["origin"]["preferred"] == "K = lambda B"
+    assert out["K_B_D"]["L_over_D"] == 30                     # the width with two grain sizes
+    # the gap series at L = 60 D: K the same at both gaps, so K = kappa D (B-independent)
+    # wins, with kappa = K / D exactly; the best K = lambda B (lambda = 13 K / 89 mm) misses
+    # the points by 0.27 K and 0.17 K, 42 and 26 standard errors: delta AIC ~ 2400
+    g60 = out["K_B_D"]["by_L_over_D"]["60"]
+    assert g60["cases"] == ["l60", "l60b8"] and g60["grain_sizes"] == 1
+    assert g60["origin"]["preferred"] == "K = kappa D"
+    assert g60["origin"]["models"]["K = kappa D"]["params"]["kappa"] == pytest.approx(lam60 * 5, rel=1e-9)
+    assert g60["origin"]["delta_aic"]["K = lambda B"] > 100
+    assert "K = K0 + lambda B" not in g60["origin"]["models"]   # 2 points, 2 parameters
     (pair,) = out["side_wall_control"]
     assert pair["rough"]["case"] == "l30" and pair["smooth"]["case"] == "sw0"
     # peaks at 2.5 mm and at the wall cell's centre (0.5 mm): the parabola through three
