@@ -94,16 +94,36 @@ def verdicts(run_dirs, fits, tmp):
                 within = [float(x) for x, l_, s_ in zip(LD[sel][ok], lam[ok], lam_se[ok])
                           if abs(l_ - PAPER_LAMBDA) <= 2 * s_]
                 res[name]["L_over_D_within_paper_2se"] = within
+        # the other gaps with two widths or more: the same fit, drawn beside the ladder
+        others = {}
+        for bd, g in sorted(groups.items()):
+            g = np.array(sorted(g, key=lambda i: LD[i]))
+            if bd == round(BD[sel[0]], 2) or len(set(np.round(LD[g]))) < 2:
+                continue
+            lam, lam_se = K["origin"][g] / B[g], Kse["origin"][g] / B[g]
+            ex = ladder.lambda_extrapolation(LD[g], lam, lam_se)
+            others[str(bd)] = {"cases": [fits[i]["case"] for i in g], "L_over_D": LD[g].tolist(),
+                               "lambda": lam.tolist(), "lambda_stderr": lam_se.tolist(),
+                               "extrapolation": ex,
+                               "L_over_D_within_paper_2se": [float(x) for x, l_, s_ in zip(LD[g], lam, lam_se)
+                                                             if abs(l_ - PAPER_LAMBDA) <= 2 * s_]}
+            ax.errorbar(LD[g] - 0.6, lam, yerr=lam_se, fmt="^", color="tab:red", ms=4, capsize=2,
+                        label=f"DEM, B/D = {bd:g}, K origin")
+            ax.plot(xx, ex["lambda_inf"] + ex["a"] / xx, ":", color="tab:red", lw=0.8,
+                    label=f"{ex['lambda_inf']:.3f} + {ex['a']:.2f} D/L")
+        if others:
+            res["other_gaps"] = others
         ax.axhline(PAPER_LAMBDA, color="b", ls="--", lw=0.8, label="paper, 0.26 (L/D = 79-120)")
         ax.axvspan(79, 120, color="b", alpha=0.07)
         ax.set_xlabel("L / D")
         ax.set_ylabel(r"$\lambda = K/B$")
-        ax.set_title(f"Size ladder at B/D = {BD[sel[0]]:.1f}")
+        ax.set_title(f"Size ladder at B/D = {BD[sel[0]]:.1f}" + (" (other gaps in red)" if others else ""))
         ax.legend(fontsize=6)
         save_figure(fig, tmp / "ladder.png")
         figs.append(("ladder.png", "lambda = K/B against L/D at one B/D with default side walls: K "
                      "through the origin (as in the paper) and with a virtual origin, each extrapolated "
-                     "as lambda_inf + a D/L; the band is the paper's L/D range."))
+                     "as lambda_inf + a D/L; any other B/D run at two widths or more in red (K through "
+                     "the origin); the band is the paper's L/D range."))
         txt = []
         for name in K:
             ex = res[name].get("extrapolation")
@@ -113,6 +133,13 @@ def verdicts(run_dirs, fits, tmp):
                            f"({dev:+.1f} standard errors from the paper's 0.26; chi^2/dof "
                            f"{ex['chi2_dof']:.1f}); runs within 2 standard errors of 0.26 at L/D = "
                            f"{', '.join(f'{x:.0f}' for x in res[name]['L_over_D_within_paper_2se']) or 'none'}")
+        for bd, o in others.items():
+            ex = o["extrapolation"]
+            txt.append(f"B/D = {bd} ({', '.join(o['cases'])}): lambda = "
+                       + ", ".join(f"{_fmt(v, e)} (L/D = {x:.0f})" for v, e, x in
+                                   zip(o["lambda"], o["lambda_stderr"], o["L_over_D"]))
+                       + f"; lambda_inf = {_fmt(ex['lambda_inf'], ex['lambda_inf_stderr'])} "
+                       f"from {ex['points']} widths")
         parts.append("<h2>Size ladder</h2><p>" + html.escape(
             f"Runs {', '.join(res['cases'])} (B/D = {res['B_over_D']:.1f}). ") +
             "<br>".join(html.escape(t) for t in txt) + "</p>")

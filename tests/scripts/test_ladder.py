@@ -97,6 +97,7 @@ def test_campaign_verdicts_on_synthetic_runs(tmp_path):
     runs.append(_fake_run(tmp_path / "d125", "d125", 0.0375, 0.005, 0.00125, lam30 * 0.005, 1e-5))
     lam60 = 0.26 + 1.5 / 60
     runs.append(_fake_run(tmp_path / "l60b8", "l60b8", 0.060, 0.008, 0.001, lam60 * 0.005, 1e-5))
+    runs.append(_fake_run(tmp_path / "l30b8", "l30b8", 0.030, 0.008, 0.001, lam30 * 0.008, 1e-5))
     smooth = _fake_run(tmp_path / "sw0", "sw0", 0.030, 0.005, 0.001, lam30 * 0.005 * 1.1, 1e-5,
                        swf=0.0, peak=-0.0005)
     runs.append(smooth)
@@ -117,6 +118,16 @@ def test_campaign_verdicts_on_synthetic_runs(tmp_path):
     assert g60["origin"]["models"]["K = kappa D"]["params"]["kappa"] == pytest.approx(lam60 * 5, rel=1e-9)
     assert g60["origin"]["delta_aic"]["K = lambda B"] > 100
     assert "K = K0 + lambda B" not in g60["origin"]["models"]   # 2 points, 2 parameters
+    # the second gap with two widths (B = 8 D at L = 30 D and 60 D) beside the ladder:
+    # lambda = K/B of each run, and the line lambda_inf + a D/L through both points
+    o8 = out["size_ladder"]["other_gaps"]["8.0"]
+    assert o8["cases"] == ["l30b8", "l60b8"]
+    lam8 = [lam30, lam60 * 5 / 8]
+    assert o8["lambda"] == pytest.approx(lam8, rel=1e-12)
+    ex8 = o8["extrapolation"]
+    a8 = (lam8[0] - lam8[1]) / (1 / 30 - 1 / 60)
+    assert ex8["a"] == pytest.approx(a8, rel=1e-9)
+    assert ex8["lambda_inf"] == pytest.approx(lam8[1] - a8 / 60, rel=1e-9)
     (pair,) = out["side_wall_control"]
     assert pair["rough"]["case"] == "l30" and pair["smooth"]["case"] == "sw0"
     # peaks at 2.5 mm and at the wall cell's centre (0.5 mm): the parabola through three
