@@ -189,7 +189,7 @@ def verdicts(run_dirs, fits, tmp):
         out["K_B_D"] = dict(fits_by_ld[kbd])
     if fits_by_ld:
         out.setdefault("K_B_D", {})["by_L_over_D"] = {str(ld): r for ld, r in fits_by_ld.items()}
-        fig, axes = plt.subplots(1, 2, figsize=(8, 3.4))
+        fig, axes = plt.subplots(1, 2, figsize=(8.6, 3.6), gridspec_kw={"wspace": 0.32})
         colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
         for c, (ld, g) in zip(colours, series.items()):
             for name, st, dx in zip(K, ("o", "s"), (0.0, 0.08)):
