@@ -96,6 +96,7 @@ def verdicts(run_dirs, fits, tmp):
                 res[name]["L_over_D_within_paper_2se"] = within
         # the other gaps with two widths or more: the same fit, drawn beside the ladder
         others = {}
+        other_colours = iter(("tab:red", "tab:purple", "tab:orange", "tab:brown", "tab:pink") * 4)
         for bd, g in sorted(groups.items()):
             g = np.array(sorted(g, key=lambda i: LD[i]))
             if bd == round(BD[sel[0]], 2) or len(set(np.round(LD[g]))) < 2:
@@ -107,9 +108,10 @@ def verdicts(run_dirs, fits, tmp):
                                "extrapolation": ex,
                                "L_over_D_within_paper_2se": [float(x) for x, l_, s_ in zip(LD[g], lam, lam_se)
                                                              if abs(l_ - PAPER_LAMBDA) <= 2 * s_]}
-            ax.errorbar(LD[g] - 0.6, lam, yerr=lam_se, fmt="^", color="tab:red", ms=4, capsize=2,
+            c = next(other_colours)
+            ax.errorbar(LD[g] - 0.6, lam, yerr=lam_se, fmt="^", color=c, ms=4, capsize=2,
                         label=f"DEM, B/D = {bd:g}, K origin")
-            ax.plot(xx, ex["lambda_inf"] + ex["a"] / xx, ":", color="tab:red", lw=0.8,
+            ax.plot(xx, ex["lambda_inf"] + ex["a"] / xx, ":", color=c, lw=0.8,
                     label=f"{ex['lambda_inf']:.3f} + {ex['a']:.2f} D/L")
         if others:
             res["other_gaps"] = others
@@ -117,13 +119,13 @@ def verdicts(run_dirs, fits, tmp):
         ax.axvspan(79, 120, color="b", alpha=0.07)
         ax.set_xlabel("L / D")
         ax.set_ylabel(r"$\lambda = K/B$")
-        ax.set_title(f"Size ladder at B/D = {BD[sel[0]]:.1f}" + (" (other gaps in red)" if others else ""))
+        ax.set_title(f"Size ladder at B/D = {BD[sel[0]]:.1f}" + (" (triangles: other gaps)" if others else ""))
         ax.legend(fontsize=6)
         save_figure(fig, tmp / "ladder.png")
         figs.append(("ladder.png", "lambda = K/B against L/D at one B/D with default side walls: K "
                      "through the origin (as in the paper) and with a virtual origin, each extrapolated "
-                     "as lambda_inf + a D/L; any other B/D run at two widths or more in red (K through "
-                     "the origin); the band is the paper's L/D range."))
+                     "as lambda_inf + a D/L; any other B/D run at two widths or more as triangles (K "
+                     "through the origin); the band is the paper's L/D range."))
         txt = []
         for name in K:
             ex = res[name].get("extrapolation")
