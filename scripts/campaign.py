@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import html
+import itertools
 import math
 import shutil
 from pathlib import Path
@@ -44,6 +45,11 @@ PAPER_TABLE1 = [
 
 
 # ------------------------------------------------------------------ verdicts
+def _within_paper_2se(LD, lam, lam_se) -> list[float]:
+    """The widths L/D whose lambda is within two of its standard errors of the paper's."""
+    return [float(x) for x, l_, s_ in zip(LD, lam, lam_se) if abs(l_ - PAPER_LAMBDA) <= 2 * s_]
+
+
 def _fmt(v, se, scale=1.0, digits=3):
     if v is None or not math.isfinite(v):
         return "-"
@@ -91,12 +97,10 @@ def verdicts(run_dirs, fits, tmp):
                 res[name]["extrapolation"] = ex
                 ax.plot(xx, ex["lambda_inf"] + ex["a"] / xx, st[0] + "-", lw=0.8,
                         label=f"{ex['lambda_inf']:.3f} + {ex['a']:.2f} D/L")
-                within = [float(x) for x, l_, s_ in zip(LD[sel][ok], lam[ok], lam_se[ok])
-                          if abs(l_ - PAPER_LAMBDA) <= 2 * s_]
-                res[name]["L_over_D_within_paper_2se"] = within
+                res[name]["L_over_D_within_paper_2se"] = _within_paper_2se(LD[sel][ok], lam[ok], lam_se[ok])
         # the other gaps with two widths or more: the same fit, drawn beside the ladder
         others = {}
-        other_colours = iter(("tab:red", "tab:purple", "tab:orange", "tab:brown", "tab:pink") * 4)
+        other_colours = itertools.cycle(("tab:red", "tab:purple", "tab:orange", "tab:brown", "tab:pink"))
         for bd, g in sorted(groups.items()):
             g = np.array(sorted(g, key=lambda i: LD[i]))
             if bd == round(BD[sel[0]], 2) or len(set(np.round(LD[g]))) < 2:
@@ -106,8 +110,7 @@ def verdicts(run_dirs, fits, tmp):
             others[str(bd)] = {"cases": [fits[i]["case"] for i in g], "L_over_D": LD[g].tolist(),
                                "lambda": lam.tolist(), "lambda_stderr": lam_se.tolist(),
                                "extrapolation": ex,
-                               "L_over_D_within_paper_2se": [float(x) for x, l_, s_ in zip(LD[g], lam, lam_se)
-                                                             if abs(l_ - PAPER_LAMBDA) <= 2 * s_]}
+                               "L_over_D_within_paper_2se": _within_paper_2se(LD[g], lam, lam_se)}
             c = next(other_colours)
             ax.errorbar(LD[g] - 0.6, lam, yerr=lam_se, fmt="^", color=c, ms=4, capsize=2,
                         label=f"DEM, B/D = {bd:g}, K origin")
@@ -200,10 +203,9 @@ def verdicts(run_dirs, fits, tmp):
                                  capsize=2, color=c, mfc=c if name == "origin" else "none", label=lab)
                 axes[1].errorbar(BD[g] + dx, K[name][g] / D[g], yerr=Kse[name][g] / D[g], fmt=st, ms=4,
                                  capsize=2, color=c, mfc=c if name == "origin" else "none")
-            for i in g:
-                if len(set(D[g])) >= 2:
-                    axes[1].annotate(f"D = {D[i] * 1e3:.2f} mm", (BD[i], K["origin"][i] / D[i]),
-                                     fontsize=6, xytext=(3, -9), textcoords="offset points")
+            for i in (g if len(set(D[g])) >= 2 else ()):
+                axes[1].annotate(f"D = {D[i] * 1e3:.2f} mm", (BD[i], K["origin"][i] / D[i]),
+                                 fontsize=6, xytext=(3, -9), textcoords="offset points")
         axes[0].set_xlabel("B / D")
         axes[0].set_ylabel("K / B (constant if K scales with B)")
         axes[1].set_xlabel("B / D")
