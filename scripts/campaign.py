@@ -168,16 +168,17 @@ def verdicts(run_dirs, fits, tmp):
             out["size_ladder"]["nrms"] = {k: [(fits[i].get("nrms") or {}).get(k) for i in sel] for k in keys}
 
     # 2. K against B and D: the paper's question (section 4.1). The verdict comes from the
-    # width with two gaps and two grain sizes (B and D apart); every other width with two
-    # gaps or more is a gap series of its own (fixed D: K = lambda B against K = kappa D,
-    # i.e. K growing with B or not), fitted and drawn beside it
+    # largest width with two gaps and two grain sizes (B and D apart; the smallest
+    # finite-size effects); every other width with two gaps or more is fitted and drawn
+    # beside it (at one grain size a gap series: K = lambda B against K = kappa D, i.e. K
+    # growing with B or not)
     groups = {}
     for i in np.flatnonzero(usable & (swf == 0.5)):
         groups.setdefault(round(LD[i]), []).append(i)
     series = {ld: np.array(sorted(g, key=lambda i: (B[i], D[i])))
               for ld, g in sorted(groups.items()) if len(set(np.round(BD[g], 2))) >= 2}
     kbd = None
-    for ld, g in sorted(series.items(), key=lambda kv: -len(kv[1])):
+    for ld, g in sorted(series.items(), reverse=True):
         if len(set(B[g])) >= 2 and len(set(D[g])) >= 2 and len(g) >= 3:
             kbd = ld
             break
@@ -229,7 +230,8 @@ def verdicts(run_dirs, fits, tmp):
                     rows.append(f"<tr><td>{html.escape(name)}</td><td>{html.escape(m)}</td><td>{html.escape(ps)}</td>"
                                 f"<td>{chi}</td><td>{res[name]['delta_aic'][m]:.1f}</td></tr>")
             pref = "; ".join(f"K {name}: {res[name]['preferred']}" for name in K if res.get(name))
-            role = ("the verdict (gaps and grain sizes)" if ld == kbd else
+            role = ("the verdict: the largest width with gaps and grain sizes" if ld == kbd else
+                    "gaps and grain sizes at a smaller width" if res["grain_sizes"] >= 2 else
                     "gap series at one grain size: K = lambda B against K = kappa D tells whether K grows with B")
             parts.append(f"<h2>K against B and D (L/D = {ld}; {html.escape(role)})</h2><p>"
                          + html.escape("Runs " + ", ".join(res["cases"]) + ". Preferred (lowest Akaike "

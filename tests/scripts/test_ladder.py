@@ -138,6 +138,33 @@ def test_campaign_verdicts_on_synthetic_runs(tmp_path):
         assert (out_dir / name).is_file()
 
 
+def test_the_verdict_comes_from_the_largest_width_with_two_grain_sizes(tmp_path):
+    # gaps and grain sizes at two widths: at L = 30 D K = 0.31 B (the paper's law), at
+    # L = 60 D K = 1.7 D (no growth with B). The verdict is the larger width's, and each
+    # width's law comes back exactly with its own coefficient
+    lam, kap = 0.31, 1.7
+    runs = [_fake_run(tmp_path / n, n, L, B, D, lam * B, 1e-5) for n, L, B, D in
+            (("l30", 0.030, 0.005, 0.001), ("l30b4", 0.030, 0.004, 0.001),
+             ("l30d125", 0.0375, 0.005, 0.00125))]
+    runs += [_fake_run(tmp_path / n, n, L, B, D, kap * D, 1e-5) for n, L, B, D in
+             (("l60", 0.060, 0.005, 0.001), ("l60b8", 0.060, 0.008, 0.001),
+              ("l60d125", 0.075, 0.005, 0.00125))]
+    fits = [json.loads((r / "fit.json").read_text()) for r in runs]
+    out_dir = tmp_path / "rep"
+    out_dir.mkdir()
+    _, parts, out = campaign.verdicts([str(r) for r in runs], fits, out_dir)
+    v = out["K_B_D"]
+    assert v["L_over_D"] == 60 and v["grain_sizes"] == 2
+    assert v["cases"] == ["l60", "l60d125", "l60b8"]          # ordered by B, then D
+    assert v["origin"]["preferred"] == "K = kappa D"
+    assert v["origin"]["models"]["K = kappa D"]["params"]["kappa"] == pytest.approx(kap, rel=1e-9)
+    g30 = v["by_L_over_D"]["30"]
+    assert g30["grain_sizes"] == 2 and g30["origin"]["preferred"] == "K = lambda B"
+    assert g30["origin"]["models"]["K = lambda B"]["params"]["lambda"] == pytest.approx(lam, rel=1e-9)
+    html_text = "\n".join(parts)
+    assert "L/D = 60; the verdict" in html_text and "L/D = 30; gaps and grain sizes at a smaller width" in html_text
+
+
 def test_stationarity_of_the_descent_windows():
     from scripts.fit import stationary_windows
     d = np.radians
