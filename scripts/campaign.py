@@ -196,29 +196,49 @@ def verdicts(run_dirs, fits, tmp):
     if fits_by_ld:
         out.setdefault("K_B_D", {})["by_L_over_D"] = {str(ld): r for ld, r in fits_by_ld.items()}
         fig, axes = plt.subplots(1, 2, figsize=(8.6, 3.6), gridspec_kw={"wspace": 0.32})
+        # colour: the width; marker: the grain size; filled: K through the origin, open:
+        # with a virtual origin (drawn 0.08 to the right)
         colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
-        for c, (ld, g) in zip(colours, series.items()):
-            for name, st, dx in zip(K, ("o", "s"), (0.0, 0.08)):
-                lab = f"L/D = {ld}, K {name}"
-                axes[0].errorbar(BD[g] + dx, K[name][g] / B[g], yerr=Kse[name][g] / B[g], fmt=st, ms=4,
-                                 capsize=2, color=c, mfc=c if name == "origin" else "none", label=lab)
-                axes[1].errorbar(BD[g] + dx, K[name][g] / D[g], yerr=Kse[name][g] / D[g], fmt=st, ms=4,
-                                 capsize=2, color=c, mfc=c if name == "origin" else "none")
-            for i in (g if len(set(D[g])) >= 2 else ()):
-                axes[1].annotate(f"D = {D[i] * 1e3:.2f} mm", (BD[i], K["origin"][i] / D[i]),
-                                 fontsize=6, xytext=(3, -9), textcoords="offset points")
+        sizes = sorted({float(D[i]) for g in series.values() for i in g})
+        marker = dict(zip(sizes, itertools.cycle(("o", "D", "^", "v", "s"))))
+        drew_law = False
+        for c, (ld, g) in zip(itertools.cycle(colours), series.items()):
+            for d in sizes:
+                gd = g[D[g] == d]
+                for name, dx in zip(K, (0.0, 0.08)):
+                    if not gd.size:
+                        continue
+                    kw = dict(fmt=marker[d], ms=4, capsize=2, color=c, mfc=c if name == "origin" else "none")
+                    axes[0].errorbar(BD[gd] + dx, K[name][gd] / B[gd], yerr=Kse[name][gd] / B[gd], **kw)
+                    axes[1].errorbar(BD[gd] + dx, K[name][gd] / D[gd], yerr=Kse[name][gd] / D[gd], **kw)
+            law = fits_by_ld[ld].get("origin", {})
+            if law.get("preferred") == "K = alpha D + lambda B":
+                # K = alpha D + lambda B is one curve in each panel whatever D:
+                # K/B = alpha / (B/D) + lambda, K/D = alpha + lambda B/D
+                pa = law["models"]["K = alpha D + lambda B"]["params"]
+                drew_law = True
+                x = np.linspace(BD[g].min() * 0.9, BD[g].max() * 1.1, 50)
+                axes[0].plot(x, pa["alpha"] / x + pa["lambda"], "--", color=c, lw=0.8)
+                axes[1].plot(x, pa["alpha"] + pa["lambda"] * x, "--", color=c, lw=0.8)
+            axes[0].plot([], [], "o", ms=4, color=c, label=f"L/D = {ld}")
+        if len(sizes) > 1:
+            for d in sizes:
+                axes[0].plot([], [], marker[d], ms=4, color="0.4", label=f"D = {d * 1e3:.2f} mm")
+        if drew_law:
+            axes[0].plot([], [], "--", color="0.4", lw=0.8, label="K = alpha D + lambda B, fitted")
         axes[0].set_xlabel("B / D")
         axes[0].set_ylabel("K / B (constant if K scales with B)")
         axes[1].set_xlabel("B / D")
         axes[1].set_ylabel("K / D (a function of B/D if K = D f(B/D))")
-        axes[0].axhline(PAPER_LAMBDA, color="b", ls="--", lw=0.8)
+        axes[0].axhline(PAPER_LAMBDA, color="b", ls=":", lw=0.8, label=f"paper: lambda = {PAPER_LAMBDA}")
         axes[0].legend(fontsize=6)
         fig.suptitle("Does K scale with B or with D? (filled: K through the origin; open: with a "
                      "virtual origin)", fontsize=9)
         save_figure(fig, tmp / "K_B_D.png")
-        figs.append(("K_B_D.png", "K/B and K/D against B/D, one colour per width: K = lambda B makes "
-                     "the left panel flat; K = kappa D makes the right one flat; runs at one B and "
-                     "two D separate the two."))
+        figs.append(("K_B_D.png", "K/B and K/D against B/D, one colour per width, one marker per "
+                     "grain size: K = lambda B makes the left panel flat; K = kappa D makes the right "
+                     "one flat; runs at one B and two D separate the two. Dashed: K = alpha D + lambda "
+                     "B where it is the preferred law, one curve for every D."))
         for ld, res in fits_by_ld.items():
             rows = []
             for name in K:
