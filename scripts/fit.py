@@ -197,6 +197,24 @@ def deep_verdict(deep, Q, L, b, D, z_min=None) -> dict:
     return out
 
 
+def row_flux_balance(r, se) -> dict:
+    """The solid-flux balance of the fitted rows: each row's discharge over the metered
+    one (r) with its block-bootstrap error (se), combined as the inverse-variance weighted
+    mean, so that rows seen in few frames count little; and the rows more than two of
+    their own standard errors off 1. Rows without a finite positive error are left out.
+    The rows share frames, so their errors are correlated and the mean's standard error
+    (from the weights alone) is a lower bound."""
+    r, se = np.asarray(r, float), np.asarray(se, float)
+    ok = np.isfinite(r) & np.isfinite(se) & (se > 0)
+    if not ok.any():
+        return {}
+    w = 1 / se[ok] ** 2
+    return {"row_flux_over_meter_weighted": float(np.sum(w * r[ok]) / np.sum(w)),
+            "row_flux_over_meter_weighted_stderr": float(np.sqrt(1 / np.sum(w))),
+            "rows_off_meter_2se": int(np.sum(np.abs(r[ok] - 1) > 2 * se[ok])),
+            "rows_with_flux_error": int(ok.sum())}
+
+
 def fit_run(run_dir, z_min=None) -> dict:
     run_dir = Path(run_dir)
     case, F = load_run(run_dir)
@@ -230,6 +248,8 @@ def fit_run(run_dir, z_min=None) -> dict:
         "H_steady": [float(v) for v in at.get("H_steady", [float("nan")] * 2)],
         "c0": c0, "Hdot": float(at["Hdot"]),
         **verdict,
+        **(row_flux_balance(deep["Q_row_over_meter"][ok], deep["Q_row_se"][ok] / float(at["Q_meter"]))
+           if "Q_row_over_meter" in deep and "Q_row_se" in deep else {}),
         "K_unweighted_all_rows": K_all, "K_unweighted_all_rows_stderr": K_all_se,
         "K_profiles": Kp, "K_profiles_stderr": Kp_se,
         "lambda": calibrate.gap_ratio(K, B), "lambda_stderr": K_se / B,

@@ -469,7 +469,12 @@ def write_index(out_dir, fit, figs):
          if fit["residual_trend_flag"] else "no trend beyond 2 standard errors"),
         ("rows' solid flux / meter", (f"{fit['row_flux_over_meter_range'][0]:.3f} to "
                                       f"{fit['row_flux_over_meter_range'][1]:.3f}; "
-                                      f"{fit['rows_off_meter']} of {fit['rows_used']} rows off by > 2 %")
+                                      f"{fit['rows_off_meter']} of {fit['rows_used']} rows off by > 2 %"
+                                      + (f"; weighted by their errors {fit['row_flux_over_meter_weighted']:.3f} +- "
+                                         f"{fit['row_flux_over_meter_weighted_stderr']:.3f}, "
+                                         f"{fit['rows_off_meter_2se']} of {fit['rows_with_flux_error']} rows "
+                                         "off by > 2 standard errors"
+                                         if "row_flux_over_meter_weighted" in fit else ""))
          if "row_flux_over_meter_range" in fit else "no meter"),
         ("K, paper's unweighted fit over every row above b/2 (mm)",
          f"{fit['K_unweighted_all_rows'] * 1e3:.3f} +- {fit['K_unweighted_all_rows_stderr'] * 1e3:.3f}"),

@@ -40,3 +40,19 @@ def test_calibrated_wall_friction_of_the_nearest_gap():
     assert calibrated_mu_w(cal, 6.5)[0] == 0.14     # 6.5/5 = 1.3 > 8/6.5 = 1.23
     assert calibrated_mu_w(cal, 3.3)[0] == 0.11
     assert calibrated_mu_w({"mu_w": 0.2}, 5.0) == (0.2, "calibration mu_w")
+
+
+def test_row_flux_balance_weights_rows_by_their_errors():
+    from scripts.fit import row_flux_balance
+    # a well-sampled row at 1.00 +- 0.01 and two poorly sampled ones at 0.90 and 1.10 +- 0.1:
+    # the inverse-variance mean is (1e4 * 1.0 + 100 * 0.9 + 100 * 1.1) / 10200 = 1 exactly,
+    # with the error 1 / sqrt(10200); neither poor row is 2 of its errors off 1
+    r = row_flux_balance([1.0, 0.9, 1.1, np.nan], [0.01, 0.1, 0.1, 0.05])
+    assert r["row_flux_over_meter_weighted"] == pytest.approx(1.0, abs=1e-12)
+    assert r["row_flux_over_meter_weighted_stderr"] == pytest.approx(10200 ** -0.5, rel=1e-12)
+    assert r["rows_off_meter_2se"] == 0 and r["rows_with_flux_error"] == 3
+    # a well-sampled row 5 of its errors low is flagged, one without an error is left out
+    r = row_flux_balance([0.95, 1.0, 0.7], [0.01, 0.01, np.nan])
+    assert r["rows_off_meter_2se"] == 1 and r["rows_with_flux_error"] == 2
+    assert r["row_flux_over_meter_weighted"] == pytest.approx(0.975, abs=1e-12)
+    assert row_flux_balance([1.0], [np.nan]) == {}
