@@ -17,7 +17,7 @@ ANALYSIS_SRC := $(wildcard analysis/*.py)
 RENDER_SRC   := dem_cases/case.py dem_cases/render.py dem_cases/template/in.silo.tmpl
 CALIBRATIONS := $(wildcard dem_cases/calibration/*.json)
 
-.PHONY: help deps liggghts venv demo run render plateau estimate publish refit-reference reference coarse-grain fit report campaign calibrate test test-slurm bench figures clean-case
+.PHONY: help deps liggghts venv demo run render plateau estimate publish refit-reference reference reference-campaign coarse-grain fit report campaign calibrate test test-slurm bench figures clean-case
 .SECONDARY:
 .DELETE_ON_ERROR:
 
@@ -32,6 +32,7 @@ help:  ## list the targets
 	@echo "make publish CASE=name    copy a finished run's compact outputs to reference/<case>"
 	@echo "make refit-reference      redo every published case's fit and report from its fields.h5"
 	@echo "make reference            the reference campaign report from reference/ alone"
+	@echo "make reference-campaign   every ref-* case from scratch (estimates first), published, then the report"
 	@echo "make test-slurm           the Slurm array path against a real single-node Slurm (~3 min)"
 	@echo "make bench                benchmarks (speed-ups and throughputs measured in one run)"
 	@echo "make figures              model figures (paper figures 2 and 4) in reports/model/"
@@ -113,6 +114,16 @@ campaign: deps
 
 # ------------------------------------------------------------------ reference
 REFERENCE := $(sort $(dir $(wildcard reference/*/fit.json)))
+REF_CASES := $(basename $(notdir $(wildcard dem_cases/cases/ref-*.toml)))
+
+# the whole reference campaign from scratch: every ref-* case's estimate first, then each
+# run (resuming from its restarts), report, plateau and publish, then the campaign report
+reference-campaign: deps
+	@for c in $(REF_CASES); do $(MAKE) --no-print-directory estimate CASE=$$c NP=$(NP) || exit 1; done
+	@for c in $(REF_CASES); do \
+	  for t in run report plateau publish; do $(MAKE) --no-print-directory $$t CASE=$$c NP=$(NP) || exit 1; done; \
+	done
+	@$(MAKE) --no-print-directory reference
 
 publish: | $(VENV)/.installed  ## copy a finished run's compact outputs to reference/<case>
 	$(PY) scripts/reference.py $(RUNS)/$(CASE)
