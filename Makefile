@@ -17,7 +17,7 @@ ANALYSIS_SRC := $(wildcard analysis/*.py)
 RENDER_SRC   := dem_cases/case.py dem_cases/render.py dem_cases/template/in.silo.tmpl
 CALIBRATIONS := $(wildcard dem_cases/calibration/*.json)
 
-.PHONY: help deps liggghts venv demo run render plateau estimate publish refit-reference reference reference-campaign coarse-grain fit report campaign calibrate test test-slurm bench figures clean-case
+.PHONY: help deps liggghts venv demo run render plateau estimate publish refit-reference reference reference-campaign crossings coarse-grain fit report campaign calibrate test test-slurm bench figures clean-case
 .SECONDARY:
 .DELETE_ON_ERROR:
 
@@ -29,6 +29,7 @@ help:  ## list the targets
 	@echo "make report CASE=name     coarse-grain, fit and report one case"
 	@echo "make plateau CASE=name    K, Q and J_max at kernel widths D/4, D/2, D (into the report)"
 	@echo "make campaign             every campaign case and reports/campaign/ (or make -j2 campaign NP=1)"
+	@echo "make crossings CASE=name  the discharge from grains crossing planes, against the meter and the rows"
 	@echo "make publish CASE=name    copy a finished run's compact outputs to reference/<case>"
 	@echo "make refit-reference      redo every published case's fit and report from its fields.h5"
 	@echo "make reference            the reference campaign report from reference/ alone"
@@ -87,6 +88,9 @@ $(RUNS)/%/plateau.json: $(RUNS)/%/dumps.done $(ANALYSIS_SRC) scripts/fit.py scri
 $(RUNS)/%/report/index.html: $(RUNS)/%/fit.json scripts/report.py
 	$(VENV)/bin/silo-report $(RUNS)/$*
 
+crossings: | $(VENV)/.installed  ## the discharge counted from grains crossing planes (needs the dumps)
+	$(PY) scripts/crossings.py $(RUNS)/$(CASE)
+
 estimate: | $(VENV)/.installed
 	@$(VENV)/bin/silo-estimate dem_cases/cases/$(CASE).toml --np $(NP)
 
@@ -117,11 +121,11 @@ REFERENCE := $(sort $(dir $(wildcard reference/*/fit.json)))
 REF_CASES := $(basename $(notdir $(wildcard dem_cases/cases/ref-*.toml)))
 
 # the whole reference campaign from scratch: every ref-* case's estimate first, then each
-# run (resuming from its restarts), report, plateau and publish, then the campaign report
+# run (resuming from its restarts), report, plateau, crossings and publish, then the campaign report
 reference-campaign: deps
 	@for c in $(REF_CASES); do $(MAKE) --no-print-directory estimate CASE=$$c NP=$(NP) || exit 1; done
 	@for c in $(REF_CASES); do \
-	  for t in run report plateau publish; do $(MAKE) --no-print-directory $$t CASE=$$c NP=$(NP) || exit 1; done; \
+	  for t in run report plateau crossings publish; do $(MAKE) --no-print-directory $$t CASE=$$c NP=$(NP) || exit 1; done; \
 	done
 	@$(MAKE) --no-print-directory reference
 

@@ -19,7 +19,8 @@ from dem_cases.atomic import atomic_write
 from scripts.silo_io import ROOT, load_fields
 
 FILES = ("case.json", "fields.h5", "fit.json", "run.json", "fill.json", "outflow.txt")
-OPTIONAL = ("plateau.json", "plateau.png")   # the kernel-width plateau, when made
+OPTIONAL = ("plateau.json", "plateau.png",   # the kernel-width plateau, when made
+            "crossings.json")                # the instrument-free discharge, when made
 
 
 def publish(run_dir, ref_root=ROOT / "reference") -> Path:
