@@ -75,6 +75,11 @@ def run_crossings(run_dir, planes_mm=None) -> dict:
     if np.any(planes <= 0) or np.any(planes >= hi):
         raise SystemExit(f"error: --planes {', '.join(f'{v * 1e3:g}' for v in planes)} mm: each must lie "
                          f"between 0 and the highest surface of the run, {hi * 1e3:.1f} mm")
+    pattern = str(run_dir / "dumps" / "dump.*.bin")
+    try:
+        dmp.expand(pattern)
+    except dmp.DumpError as exc:
+        raise SystemExit(f"error: {exc}: the count needs the run's dumps (published runs keep none)") from None
     t0, t1, margin = float(at["t_steady"]), float(at["t_end"]), float(at["deep_margin"])
     rho, B = p["grains"]["density"], p["geometry"]["gap"]
     steps = {int(s): (float(t), float(h)) for s, t, h in zip(ts["step"], ts["t"], ts["H"])}
@@ -82,7 +87,7 @@ def run_crossings(run_dir, planes_mm=None) -> dict:
     heights = []
 
     def frames():
-        for fr in dmp.read_frames(str(run_dir / "dumps" / "dump.*.bin"), cols):
+        for fr in dmp.read_frames(pattern, cols):
             t, H = steps.get(int(fr.step), (None, None))
             if t is None or not t0 - 1e-9 <= t <= t1 + 1e-9:
                 continue
