@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 import html
 import itertools
+import json
 import math
 import shutil
 from pathlib import Path
@@ -313,6 +314,50 @@ def verdicts(run_dirs, fits, tmp):
     return figs, parts, out
 
 
+def flux_balance(run_dirs, fits, tmp):
+    """The solid-flux balance of each run that carries crossings.json (scripts/crossings.py):
+    the grains counted across planes against the metered discharge and the coarse-grained
+    rows at the same heights, against Z/L, and the fitted rows' error-weighted balance."""
+    sel = [(f, json.loads((Path(d) / "crossings.json").read_text())) for d, f in zip(run_dirs, fits)
+           if (Path(d) / "crossings.json").is_file()]
+    if not sel:
+        return [], [], {}
+    fig, ax = plt.subplots(figsize=(6.4, 3.6))
+    colours = itertools.cycle(plt.rcParams["axes.prop_cycle"].by_key()["color"])
+    out, rows = {}, []
+    for (f, c), col in zip(sel, colours):
+        z = np.array(c["Z"]) / f["L"]
+        cm, cg_row = np.array(c["crossing_over_meter"]), np.array(c["coarse_grained_row_over_meter"])
+        ax.plot(z, cm, "o-", ms=4, color=col, label=f"{f['case']}: grains crossing")
+        ax.plot(z, cg_row, "s--", ms=4, mfc="none", color=col)
+        dev = cg_row - cm
+        out[f["case"]] = {"crossing_over_outflow_range": [min(c["crossing_over_outflow"]), max(c["crossing_over_outflow"])],
+                          "crossing_over_meter_range": [float(cm.min()), float(cm.max())],
+                          "coarse_grained_minus_crossing_range": [float(dev.min()), float(dev.max())],
+                          "rows_weighted": f.get("row_flux_over_meter_weighted"),
+                          "rows_weighted_stderr": f.get("row_flux_over_meter_weighted_stderr")}
+        o = out[f["case"]]
+        rows.append(f"<tr><td>{html.escape(f['case'])}</td>"
+                    + "".join(f"<td>{a:.3f} to {b:.3f}</td>" for a, b in (
+                        o["crossing_over_outflow_range"], o["crossing_over_meter_range"],
+                        o["coarse_grained_minus_crossing_range"]))
+                    + f"<td>{_fmt(o['rows_weighted'], o['rows_weighted_stderr'], 1.0, 3)}</td></tr>")
+    ax.axhline(1.0, color="k", lw=0.6)
+    ax.plot([], [], "s--", mfc="none", color="0.4", label="coarse-grained row")
+    ax.set_xlabel("Z / L (plane height over the width)")
+    ax.set_ylabel("discharge / metered discharge")
+    ax.set_title("Solid-flux balance: grains counted across planes against the coarse-graining", fontsize=9)
+    ax.legend(fontsize=6)
+    save_figure(fig, tmp / "flux_balance.png")
+    figs = [("flux_balance.png", "Filled: the discharge of the grains crossing each plane (followed by id "
+             "between consecutive steady frames in which the plane lies deep) over the metered one; open: "
+             "the coarse-grained row at the same height. The gap between them is the instrument's.")]
+    parts = ["<h2>Solid-flux balance</h2><table><tr><th>run</th><th>crossing / outflow of the same frames</th>"
+             "<th>crossing / meter</th><th>coarse-grained row - crossing</th><th>fitted rows / meter, "
+             "weighted by their errors</th></tr>" + "\n".join(rows) + "</table>"]
+    return figs, parts, {"flux_balance": out}
+
+
 def layer_closures(fits, tmp):
     """The avalanching layer's momentum balance of each run with stress output
     (fit.json layer_momentum): the slope split into base, walls and momentum flux, and each
@@ -504,6 +549,10 @@ def main(argv=None):
     figs += lfigs
     vparts += lparts
     summary.update(lout)
+    ffigs, fparts, fout = flux_balance(a.runs, fits, tmp)
+    figs += ffigs
+    vparts += fparts
+    summary.update(fout)
     # table
     rows = []
     for f in fits:

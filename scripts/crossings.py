@@ -1,5 +1,5 @@
 """The discharge counted without an instrument: grains crossing horizontal planes of one
-run, runs/<case>/crossings.json
+run, runs/<case>/crossings.json and crossings.png
 
     python scripts/crossings.py runs/<case> [--planes 12 18 24]    (Z in mm)
 
@@ -26,9 +26,14 @@ from pathlib import Path
 
 import numpy as np
 
+import matplotlib
+
+matplotlib.use("agg")
+import matplotlib.pyplot as plt  # noqa: E402
+
 from analysis import coarse_grain as cg  # noqa: E402
 from analysis import dumps as dmp  # noqa: E402
-from scripts.silo_io import atomic_json, load_fields  # noqa: E402
+from scripts.silo_io import atomic_json, load_fields, save_figure  # noqa: E402
 
 
 def plane_crossings(frames, planes, deep):
@@ -102,6 +107,17 @@ def run_crossings(run_dir, planes_mm=None) -> dict:
                "crossing_over_meter": (cross / time / q_meter_mass).tolist(),
                "coarse_grained_row_over_meter": np.interp(planes, deep_f["Z"], deep_f["Q_row_over_meter"]).tolist()}
     atomic_json(run_dir / "crossings.json", res)
+    fig, ax = plt.subplots(figsize=(5.2, 3.4))
+    zmm = planes * 1e3
+    ax.plot(zmm, res["crossing_over_meter"], "o-", ms=4, label="grains crossing / meter")
+    ax.plot(zmm, res["crossing_over_outflow"], "^:", ms=4, label="grains crossing / outflow of the same frames")
+    ax.plot(zmm, res["coarse_grained_row_over_meter"], "s--", ms=4, mfc="none", label="coarse-grained row / meter")
+    ax.axhline(1.0, color="k", lw=0.6)
+    ax.set_xlabel("Z (mm above the orifice's lower edge)")
+    ax.set_ylabel("discharge ratio")
+    ax.set_title(f"{res['case']}: solid-flux balance", fontsize=9)
+    ax.legend(fontsize=6)
+    save_figure(fig, run_dir / "crossings.png")
     return res
 
 

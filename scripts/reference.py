@@ -20,7 +20,7 @@ from scripts.silo_io import ROOT, load_fields
 
 FILES = ("case.json", "fields.h5", "fit.json", "run.json", "fill.json", "outflow.txt")
 OPTIONAL = ("plateau.json", "plateau.png",   # the kernel-width plateau, when made
-            "crossings.json")                # the instrument-free discharge, when made
+            "crossings.json", "crossings.png")   # the instrument-free discharge, when made
 
 
 def publish(run_dir, ref_root=ROOT / "reference") -> Path:

@@ -201,3 +201,28 @@ def test_layer_rheology_recovers_a_known_sheared_state():
     assert r["cells"] > 100
     assert np.allclose(r["mu"], MU, rtol=1e-9)
     assert np.allclose(r["I"], G * D / np.sqrt(P / rho), rtol=1e-6)
+
+
+def test_flux_balance_section_reads_each_runs_crossings(tmp_path):
+    # two runs with crossings.json, one without: the section covers the two, and its
+    # ranges are the files' own numbers (the instrument's gap = row - crossing)
+    runs, fits = [], []
+    for name, cm, row in (("a", [1.0, 0.99], [1.02, 0.95]), ("b", [1.004, 1.0], [1.0, 1.01]), ("c", None, None)):
+        d = _fake_run(tmp_path / name, name, 0.03, 0.005, 0.001, 1.5e-3, 1e-5)
+        if cm is not None:
+            (d / "crossings.json").write_text(json.dumps({
+                "case": name, "Z": [0.012, 0.02], "pair_time_s": [2.0, 1.0],
+                "crossing_over_outflow": [1.001, 0.998], "crossing_over_meter": cm,
+                "coarse_grained_row_over_meter": row}))
+        runs.append(str(d))
+        fits.append(json.loads((d / "fit.json").read_text()))
+    out_dir = tmp_path / "rep"
+    out_dir.mkdir()
+    figs, parts, out = campaign.flux_balance(runs, fits, out_dir)
+    fb = out["flux_balance"]
+    assert sorted(fb) == ["a", "b"]
+    assert fb["a"]["coarse_grained_minus_crossing_range"] == pytest.approx([-0.04, 0.02], abs=1e-12)
+    assert fb["b"]["crossing_over_meter_range"] == pytest.approx([1.0, 1.004], abs=1e-12)
+    assert fb["a"]["crossing_over_outflow_range"] == [0.998, 1.001]
+    assert (out_dir / "flux_balance.png").is_file() and "Solid-flux balance" in parts[0]
+    assert campaign.flux_balance(runs[2:], fits[2:], out_dir) == ([], [], {})
