@@ -206,9 +206,9 @@ def verdicts(run_dirs, fits, tmp):
         for c, (ld, g) in zip(itertools.cycle(colours), series.items()):
             for d in sizes:
                 gd = g[D[g] == d]
+                if not gd.size:
+                    continue
                 for name, dx in zip(K, (0.0, 0.08)):
-                    if not gd.size:
-                        continue
                     kw = dict(fmt=marker[d], ms=4, capsize=2, color=c, mfc=c if name == "origin" else "none")
                     axes[0].errorbar(BD[gd] + dx, K[name][gd] / B[gd], yerr=Kse[name][gd] / B[gd], **kw)
                     axes[1].errorbar(BD[gd] + dx, K[name][gd] / D[gd], yerr=Kse[name][gd] / D[gd], **kw)
@@ -314,6 +314,11 @@ def verdicts(run_dirs, fits, tmp):
     return figs, parts, out
 
 
+def _span(v) -> list[float]:
+    """[min, max] of the finite values (a plane with no counted frame pairs is NaN)."""
+    return [float(np.nanmin(v)), float(np.nanmax(v))]
+
+
 def flux_balance(run_dirs, fits, tmp):
     """The solid-flux balance of each run that carries crossings.json (scripts/crossings.py):
     the grains counted across planes against the metered discharge and the coarse-grained
@@ -330,10 +335,9 @@ def flux_balance(run_dirs, fits, tmp):
         cm, cg_row = np.array(c["crossing_over_meter"]), np.array(c["coarse_grained_row_over_meter"])
         ax.plot(z, cm, "o-", ms=4, color=col, label=f"{f['case']}: grains crossing")
         ax.plot(z, cg_row, "s--", ms=4, mfc="none", color=col)
-        dev = cg_row - cm
-        out[f["case"]] = {"crossing_over_outflow_range": [min(c["crossing_over_outflow"]), max(c["crossing_over_outflow"])],
-                          "crossing_over_meter_range": [float(cm.min()), float(cm.max())],
-                          "coarse_grained_minus_crossing_range": [float(dev.min()), float(dev.max())],
+        out[f["case"]] = {"crossing_over_outflow_range": _span(c["crossing_over_outflow"]),
+                          "crossing_over_meter_range": _span(cm),
+                          "coarse_grained_minus_crossing_range": _span(cg_row - cm),
                           "rows_weighted": f.get("row_flux_over_meter_weighted"),
                           "rows_weighted_stderr": f.get("row_flux_over_meter_weighted_stderr")}
         o = out[f["case"]]
