@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import subprocess
 import sys
 import time
 from pathlib import Path
@@ -32,28 +31,8 @@ from . import dumps as dmp
 from . import fields as fl
 from .grid import Accumulator, Grid
 from dem_cases.atomic import atomic_path
+from dem_cases.provenance import harness_version, verify_dumps
 from model.scales import G
-
-VERSION_FALLBACK = "unknown"
-# what produces the results: harness_version is "-dirty" when one of these has changes
-CODE_PATHS = ("analysis", "model", "scripts", "dem_cases", "Makefile", "pyproject.toml",
-              "requirements.txt")
-
-
-def harness_version() -> str:
-    try:
-        out = subprocess.run(["git", "rev-parse", "--short=12", "HEAD"], capture_output=True,
-                             text=True, cwd=Path(__file__).parent, timeout=5)
-        sha = out.stdout.strip()
-        # a change to the code (not to the docs or the published outputs) makes it dirty
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no", "--",
-                                *(f":(top){p}" for p in CODE_PATHS)],
-                               capture_output=True, text=True, cwd=Path(__file__).parent,
-                               timeout=5).stdout.strip()
-        return (sha + ("-dirty" if dirty else "")) if sha else VERSION_FALLBACK
-    except (OSError, subprocess.SubprocessError):
-        return VERSION_FALLBACK
-
 
 def load_case_info(path) -> dict:
     """case.json written by dem_cases.render, or a case TOML (validated)."""
@@ -123,8 +102,27 @@ def check_provenance(case_info, files) -> str:
         if diff:
             raise ValueError(f"the dumps in {rd} belong to another case: " + "; ".join(diff[:6])
                              + (f" (and {len(diff) - 6} more)" if len(diff) > 6 else ""))
-        checked.append(str(cj))
-    return "case.json beside the dumps matches" if checked else "no case.json beside the dumps (unchecked)"
+        if (rd / "in.silo").is_file():
+            # a harness run directory: the dumps must be the ones its drain wrote
+            mine = [f for f in files if Path(f).resolve().parent.parent == rd]
+            man = verify_dumps(rd, mine)
+            checked.append(f"{cj} matches; {len(mine)} dumps match the manifest of physics "
+                           f"{man['physics_hash']}")
+        else:
+            checked.append(f"{cj} matches (no deck: dumps not checksummed)")
+    return "; ".join(checked) if checked else "no case.json beside the dumps (unchecked)"
+
+
+def check_grain_counts(heads):
+    """Grains only leave a draining silo: a frame with more grains than the one before it
+    belongs to another run (or the dumps were mixed)."""
+    n = heads[:, 1]
+    up = np.flatnonzero(np.diff(n) > 0)
+    if len(up):
+        i = int(up[0])
+        raise ValueError(f"grain count rises between drain frames, from {int(n[i])} at step "
+                         f"{int(heads[i, 0])} to {int(n[i + 1])} at step {int(heads[i + 1, 0])}: "
+                         "frames of different runs are mixed")
 
 
 def check_steps(heads, derived) -> list[int]:
@@ -170,6 +168,17 @@ class FrameBounds:
                 raise ValueError(f"{fr.source}: frame at step {fr.step}: {int(out.sum())} grains with "
                                  f"{name} outside [{lo:.4g}, {hi:.4g}] (e.g. {v[out][0]:.4g}): a "
                                  "corrupt dump or another case's")
+        for name in ("id", "type"):
+            if fr.has(name):
+                v = fr[name]
+                frac = v != np.round(v)
+                if frac.any():
+                    raise ValueError(f"{fr.source}: frame at step {fr.step}: {int(frac.sum())} grains "
+                                     f"with a non-integer {name} (e.g. {v[frac][0]!r}): a corrupt dump")
+        if fr.has("type"):
+            bad("type", fr["type"], 1, 1)   # the decks give every grain atom type 1
+        if fr.has("id") and len(np.unique(fr["id"])) != fr.natoms:
+            raise ValueError(f"{fr.source}: frame at step {fr.step}: repeated grain ids: a corrupt dump")
         bad("x", fr["x"], *self.x)
         bad("z", fr["z"], *self.z)
         if fr.has("y"):
@@ -230,6 +239,7 @@ class SiloCoarseGraining:
         heads = dmp.frame_headers(self.files, self.columns, self.allow_partial)
         if len(heads) < 3:
             raise ValueError(f"dumps = {self.dumps!r}: {len(heads)} frames; at least 3 are needed")
+        check_grain_counts(heads)
         self.missing = check_steps(heads, self.d)
         if self.missing:
             self.notes.append(f"{len(self.missing)} missing frames (steps {self.missing[:5]}...)")
@@ -774,7 +784,7 @@ def main(argv=None):
         res = coarse_grain(info, a.dumps, a.output, a.kernel, a.width, a.cell, a.windows,
                            allow_partial_last=a.allow_partial_last, outflow=a.outflow,
                            run_info=run_info, transient=a.transient)
-    except (ValueError, dmp.DumpError) as exc:
+    except (ValueError, dmp.DumpError) as exc:   # ProvenanceError is a ValueError
         sys.exit(f"error: {exc}")
     except KeyboardInterrupt:
         sys.exit(f"\ninterrupted: {a.output} not written (outputs appear only when complete)")

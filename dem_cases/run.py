@@ -34,6 +34,7 @@ import numpy as np
 
 from .case import bulk_solid_fraction, steady_rows, surface_height, surface_height_from_count
 from .atomic import atomic_path, atomic_write
+from .provenance import MANIFEST, PHYSICS_STAMP, physics_hash, write_manifest
 
 THERMO_COLS = ["step", "time", "atoms", "ke", "rke", "meter_mass", "meter_count",
                "catch_mass", "catch_count", "zmax", "cpu"]
@@ -318,6 +319,7 @@ class Runner:
                 "settled_solid_fraction": fill["solid_fraction"],
                 "max_overlap_over_D_settled": fill["max_overlap_over_D"]}
         atomic_write(self.dir / "run.json", json.dumps(info, indent=2))
+        write_manifest(self.dir, (self.dir / "dumps").glob("dump.*.bin"))
         atomic_write(self.dir / "dumps.done", "complete\n")
         self.say(f"[drain] done: {int(rows[-1, 6] + rows[-1, 8])} grains metered, "
                  f"{int(rows[-1, 2])} left, {wall:.0f} s wall; outflow {mdot * 1e3:.2f} g/s, "
@@ -410,19 +412,52 @@ class Runner:
             raise RunError(f"LIGGGHTS exited with code {proc.returncode} in the {stage} stage:\n{tail}")
         return "".join(lines)
 
-    def deck_hash(self) -> str:
+    # what a run directory holds besides its rendered inputs; moved aside together when the
+    # physics changes, so that no finished output is ever deleted by a rerun
+    OUTPUTS = ("dumps", "restart", "post", "log.*", "fill.json", "thermo.txt", "outflow.txt",
+               "run.json", "dumps.done", "fields.h5", "fit.json", "plateau.json", "plateau.png",
+               "crossings.json", "crossings.png", "report", "deck.sha", PHYSICS_STAMP)
+
+    def legacy_deck_hash(self) -> str:
+        """The stamp of older harness versions: the whole deck's bytes (comments included)."""
         import hashlib
         h = hashlib.sha256((self.dir / "in.silo").read_bytes())
         for m in sorted((self.dir / "meshes").glob("*.stl")):
             h.update(m.read_bytes())
         return h.hexdigest()[:16]
 
-    def clean(self):
-        """Remove every output of an earlier deck (its restarts cannot be resumed)."""
-        for pattern in ("dumps/*", "restart/*", "log.*", "fill.json", "thermo.txt", "outflow.txt",
-                        "run.json", "dumps.done"):
-            for f in self.dir.glob(pattern):
-                f.unlink()
+    def recorded_physics(self):
+        """The physics hash the outputs in the directory were made with, or None."""
+        stamp = self.dir / PHYSICS_STAMP
+        if stamp.is_file():
+            return stamp.read_text().strip()
+        legacy = self.dir / "deck.sha"
+        if legacy.is_file() and legacy.read_text().strip() == self.legacy_deck_hash():
+            return physics_hash(self.dir)    # same deck byte for byte: same physics
+        return "unknown" if legacy.is_file() else None
+
+    def supersede(self, old: str) -> Path | None:
+        """Move every output of another physics into superseded-<UTC time>/; None when
+        there was nothing to move."""
+        found = [f for pat in self.OUTPUTS for f in self.dir.glob(pat)
+                 if not (f.is_dir() and not any(f.iterdir()))]
+        if not found:
+            return None
+        stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
+        dest = self.dir / f"superseded-{stamp}"
+        n = 1
+        while dest.exists():
+            n += 1
+            dest = self.dir / f"superseded-{stamp}-{n}"
+        dest.mkdir()
+        for f in found:
+            f.rename(dest / f.name)
+        for sub in ("dumps", "restart", "post"):
+            (self.dir / sub).mkdir(exist_ok=True)
+        self.say(f"{self.dir.name}: the deck's physics changed ({old} -> {physics_hash(self.dir)}); "
+                 f"the earlier outputs were moved to {dest.name}/ (delete it yourself when no "
+                 "longer needed)")
+        return dest
 
     def run(self):
         try:
@@ -437,10 +472,14 @@ class Runner:
     def _run(self):
         for f in self.dir.glob("restart_forced_liggghts_*.data"):
             f.unlink()   # written by LIGGGHTS decks of older versions on SIGTERM; never used
-        stamp = self.dir / "deck.sha"
-        if not stamp.exists() or stamp.read_text().strip() != self.deck_hash():
-            self.clean()
-            atomic_write(stamp, self.deck_hash() + "\n")
+        # only what LIGGGHTS executes decides whether the outputs are current: a new
+        # description or comment keeps them; a physics change moves them aside
+        now, old = physics_hash(self.dir), self.recorded_physics()
+        if old != now:
+            if old is not None:
+                self.supersede(old)
+            atomic_write(self.dir / PHYSICS_STAMP, now + "\n")
+            (self.dir / "deck.sha").unlink(missing_ok=True)
         if (self.dir / "dumps.done").exists():
             # same deck as the complete run: nothing to redo; refresh the outflow checks
             # (cheap, from outflow.txt) and mark the run current for make
@@ -449,6 +488,8 @@ class Runner:
             mdot, r2, win = outflow_checks(self.params, self.derived, fill, np.loadtxt(self.dir / "outflow.txt", ndmin=2))
             info.update(outflow_rate_kg_s=mdot, outflow_linearity_R2=r2, steady_window_s=win)
             atomic_write(self.dir / "run.json", json.dumps(info, indent=2))
+            if not (self.dir / MANIFEST).is_file():   # a run of an older harness version
+                write_manifest(self.dir, (self.dir / "dumps").glob("dump.*.bin"))
             os.utime(self.dir / "dumps.done")
             self.say(f"{self.dir.name}: already complete for this deck (dumps.done)")
             return

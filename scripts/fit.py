@@ -553,7 +553,7 @@ def main(argv=None):
     if fill_json.is_file():
         import json
         res["fill"] = json.loads(fill_json.read_text())
-    from analysis.coarse_grain import harness_version
+    from dem_cases.provenance import harness_version
     res["fit_harness_version"] = harness_version()
     atomic_json(run_dir / "fit.json", res)
     av = res["avalanche"]

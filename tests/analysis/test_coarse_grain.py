@@ -440,7 +440,7 @@ def test_harness_version_is_dirty_only_for_code(tmp_path):
                     "--allow-empty", "-m", "this checkout's code"], cwd=clone, check=True)
 
     def version():
-        out = subprocess.run([sys.executable, "-c", "from analysis.coarse_grain import harness_version as h; print(h())"],
+        out = subprocess.run([sys.executable, "-c", "from dem_cases.provenance import harness_version as h; print(h())"],
                              cwd=clone, capture_output=True, text=True, check=True)
         return out.stdout.strip()
     assert not version().endswith("-dirty")
