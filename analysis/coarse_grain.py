@@ -106,10 +106,10 @@ def check_provenance(case_info, files) -> str:
             # a harness run directory: the dumps must be the ones its drain wrote
             mine = [f for f in files if Path(f).resolve().parent.parent == rd]
             man = verify_dumps(rd, mine)
-            checked.append(f"{cj} matches; {len(mine)} dumps match the manifest of physics "
-                           f"{man['physics_hash']}")
-        else:
-            checked.append(f"{cj} matches (no deck: dumps not checksummed)")
+            checked.append(f"case.json beside the dumps matches; {len(mine)} dumps match the "
+                           f"manifest of physics {man['physics_hash']}")
+        else:   # dumps made outside a rendered run directory: no checksums to compare
+            checked.append("case.json beside the dumps matches")
     return "; ".join(checked) if checked else "no case.json beside the dumps (unchecked)"
 
 
@@ -198,10 +198,15 @@ class SiloCoarseGraining:
     normalises once and derives the deep fields, the discharges and the descent windows.
     ``run`` returns the result dictionary that ``write_h5`` stores."""
 
-    def __init__(self, case_info, dumps, kernel="gaussian", width=None, cell=None, n_windows=4,
+    def __init__(self, case_info, dumps, kernel="gaussian", width=None, cell=None, n_windows=None,
                  deep_margin=None, columns=None, allow_partial_last=False, quiet=False,
-                 outflow=None, run_info=None, transient="stationary"):
+                 outflow=None, run_info=None, transient=None):
         self.info, self.p, self.d = case_info, case_info["params"], case_info["derived"]
+        # unset: the case's own choices (drain.steady_start, drain.windows)
+        if transient is None:
+            transient = self.p["drain"].get("steady_start", "stationary")
+        if n_windows is None:
+            n_windows = self.p["drain"].get("windows", 4)
         if transient not in ("stationary", "fixed"):
             raise ValueError(f"transient = {transient!r}: allowed values are stationary, fixed")
         self.transient = transient
@@ -636,9 +641,9 @@ def deep_fields(F, grid, c0, side, b) -> dict:
 
 
 def coarse_grain(case_info, dumps, out, kernel="gaussian", width=None, cell=None,
-                 n_windows=4, deep_margin=None, columns=None,
+                 n_windows=None, deep_margin=None, columns=None,
                  allow_partial_last=False, quiet=False, outflow=None, run_info=None,
-                 transient="stationary"):
+                 transient=None):
     """Coarse-grain a run's dumps (SiloCoarseGraining) and write the fields to ``out``."""
     result = SiloCoarseGraining(case_info, dumps, kernel, width, cell, n_windows, deep_margin,
                                 columns, allow_partial_last, quiet, outflow, run_info,
@@ -769,11 +774,13 @@ def main(argv=None):
     ap.add_argument("--kernel", default="gaussian", help="bins or gaussian")
     ap.add_argument("--width", type=float, default=None, help="Gaussian width (m), default D/2")
     ap.add_argument("--cell", type=float, default=None, help="cell size (m), default D")
-    ap.add_argument("--windows", type=int, default=4, help="descent windows")
+    ap.add_argument("--windows", type=int, default=None,
+                    help="descent windows (default: the case's drain.windows)")
     ap.add_argument("--outflow", default=None, help="outflow.txt of the run (metered mass)")
-    ap.add_argument("--transient", default="stationary", choices=("stationary", "fixed"),
-                    help="open the steady window once the surface angle is stationary (default; "
-                         "never before drain.transient_widths x L), or at that drawdown")
+    ap.add_argument("--transient", default=None, choices=("stationary", "fixed"),
+                    help="open the steady window once the surface angle is stationary (never "
+                         "before drain.transient_widths x L), or at that drawdown (default: the "
+                         "case's drain.steady_start)")
     ap.add_argument("--allow-partial-last", action="store_true",
                     help="skip an incomplete last frame (a run still writing)")
     a = ap.parse_args(argv)

@@ -94,6 +94,10 @@ SCHEMA: dict[str, dict[str, tuple[dict, object]]] = {
         "duration": (_num(0.0, 1e4, lo_open=True), None),               # s, or
         "final_height": (_num(0.0, 100.0), None),                       # m: stop when H falls below
         "transient_widths": (_num(0.0, 100.0), 1.0),                    # drawdown (in L) before the steady window
+        # how the coarse-graining opens the steady window: once the surface angle is
+        # stationary (never before transient_widths), or at transient_widths exactly
+        "steady_start": ({"kind": "choice", "choices": ("stationary", "fixed")}, "stationary"),
+        "windows": (_num(1, 50, integer=True), 4),                      # descent windows of the layer
     },
     "output": {
         # per-grain stress (kinetic and contact parts) and front/back wall forces in the

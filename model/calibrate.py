@@ -228,6 +228,62 @@ def local_K(Z, j, j_se, L, window: int = 5) -> dict:
 INSTRUMENT_SE_FACTOR = 2.0
 
 
+DECISIVE_Z_OVER_Z0 = 30.0     # rows this many virtual-origin heights up: Z - Z0 ~ Z
+DECISIVE_ZHAT = 0.1           # and this far into (4.5)'s decay, Z K / L^2
+
+
+def compare_estimators(Z, j, j_se, L, boot=None, se_factor=1.0, virtual=None) -> dict:
+    """Whether the choice of estimator decides K. (4.5) is the point-sink solution; a
+    virtual origin Z0 shifts it to Z - Z0, which matters only where Z is not >> Z0. Over
+    the upper half of the rows (Z above their median) both fits are repeated: they must
+    give the same K within 2 combined standard errors where the rows reach far enough
+    (Z_max >= DECISIVE_Z_OVER_Z0 Z0 and Z_max K / L^2 >= DECISIVE_ZHAT). Also the
+    virtual-origin fit's own halves. Returns a dict (errors ``_se``)."""
+    Z, j, s = (np.asarray(a, float) for a in (Z, j, j_se))
+    if virtual is None:
+        virtual = _scale_errors(fit_rows(Z, j, s, L, virtual_origin=True, boot=boot), se_factor)
+    med = np.median(Z)
+    hi, lo = Z > med, Z <= med
+    out = {"Z_max": float(Z.max()), "Z0": virtual["Z0"], "Z0_se": virtual["Z0_se"],
+           "Z_max_over_Z0": float(Z.max() / virtual["Z0"]) if virtual["Z0"] > 0 else float("inf"),
+           "Zhat_max": float(Z.max() * virtual["K"] / L ** 2)}
+    out["decisive_range"] = bool(out["Z_max_over_Z0"] >= DECISIVE_Z_OVER_Z0
+                                 and out["Zhat_max"] >= DECISIVE_ZHAT)
+    sub = lambda m: None if boot is None else np.asarray(boot, float)[m]
+    for name, m in (("upper", hi), ("lower", lo)):
+        if m.sum() < 3:
+            out[name] = None
+            continue
+        o = _scale_errors(fit_rows(Z[m], j[m], s[m], L, boot=sub(m)), se_factor)
+        v = _scale_errors(fit_rows(Z[m], j[m], s[m], L, virtual_origin=True, boot=sub(m)), se_factor)
+        d, d_se = o["K"] - v["K"], float(np.hypot(o["K_se"], v["K_se"]))
+        # a line through the origin fitted to x = kappa (y - y0) has the slope
+        # kappa (1 - y0 sum(w y) / sum(w y^2)): the offset the origin fit must show if the
+        # virtual origin is the whole difference
+        x, dx = _F_inverse_and_slope(j[m])
+        w = 1.0 / (np.abs(dx) * s[m]) ** 2
+        ratio = 1.0 - v["Z0"] * float(np.sum(w * Z[m]) / np.sum(w * Z[m] ** 2))
+        offset_left = o["K"] - v["K"] * ratio
+        out[name] = {"Z_range": [float(Z[m].min()), float(Z[m].max())], "rows": int(m.sum()),
+                     "K_origin": o["K"], "K_origin_se": o["K_se"], "K_origin_chi2_dof": o["chi2_dof"],
+                     "K_virtual_origin": v["K"], "K_virtual_origin_se": v["K_se"],
+                     "Z0": v["Z0"], "Z0_se": v["Z0_se"], "K_virtual_origin_chi2_dof": v["chi2_dof"],
+                     "difference": float(d), "difference_se": d_se,
+                     "agree": bool(abs(d) <= 2 * d_se),
+                     "origin_over_virtual_expected": float(ratio),
+                     "difference_beyond_offset": float(offset_left),
+                     "offset_explains_difference": bool(abs(offset_left) <= 2 * d_se)}
+    up, low = out["upper"], out["lower"]
+    out["estimators_agree_upper"] = None if up is None else up["agree"]
+    if up is not None and low is not None:
+        dv = up["K_virtual_origin"] - low["K_virtual_origin"]
+        dv_se = float(np.hypot(up["K_virtual_origin_se"], low["K_virtual_origin_se"]))
+        out["virtual_origin_halves_differ_by"] = float(dv)
+        out["virtual_origin_halves_differ_se"] = dv_se
+        out["virtual_origin_halves_agree"] = bool(abs(dv) <= 2 * dv_se)
+    return out
+
+
 def _scale_errors(fit, factor):
     if factor != 1.0:
         for k in ("K_se", "K_se_rows", "K_se_bootstrap", "Z0_se"):
@@ -271,6 +327,7 @@ def fit_deep_flow(Z, j, j_se, L, z_min, min_frames=None, row_frames=None, boot=N
     diff_se = float(np.hypot(upper["K_se"], lower["K_se"]))
     out.update(lower=lower, upper=upper, halves_differ_by=float(diff), halves_differ_se=diff_se,
                halves_agree=bool(abs(diff) <= 2 * diff_se))
+    out["estimators"] = compare_estimators(Zr, jr, sr, L, br, se_factor, virtual)
     if n >= 6:
         local = local_K(Zr, jr, sr, L, window=max(3, min(7, n // 3)))
         local["K_se"] = local["K_se"] * se_factor

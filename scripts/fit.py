@@ -24,6 +24,7 @@ import numpy as np
 from scripts.silo_io import ROOT, atomic_json, layer_cells, load_run, nrms, wall_slip_speed, windows
 
 from analysis import fields as fl  # noqa: E402
+from analysis import stationarity  # noqa: E402
 from model import avalanche, calibrate, kinematic, scales  # noqa: E402
 
 
@@ -166,7 +167,11 @@ def deep_verdict(deep, Q, L, b, D, z_min=None) -> dict:
            "K_stderr_rows": o["K_se_rows"], "K_stderr_bootstrap": o.get("K_se_bootstrap", nan),
            "K_stderr_factor": v["se_factor"],
            "K_virtual_origin": vo["K"], "K_virtual_origin_stderr": vo["K_se"],
+           "K_virtual_origin_chi2_dof": vo["chi2_dof"],
            "Z0": vo["Z0"], "Z0_stderr": vo["Z0_se"],
+           # both estimators on each half of the rows, and whether the rows reach far
+           # enough above the virtual origin for the choice not to matter
+           "estimators": v["estimators"],
            "K_lower_half": (v["lower"] or {}).get("K", nan), "K_lower_half_stderr": (v["lower"] or {}).get("K_se", nan),
            "K_upper_half": (v["upper"] or {}).get("K", nan), "K_upper_half_stderr": (v["upper"] or {}).get("K_se", nan),
            "halves_agree": v["halves_agree"], "halves_differ_by": v["halves_differ_by"],
@@ -274,22 +279,33 @@ def fit_run(run_dir, z_min=None) -> dict:
     mu_w = c["wall_friction"]
     mu0 = math.tan(math.radians(out["surface_angle_deg"]))
     alpha = math.atan(mu0)
-    use = [w for w in wins if float(w["attrs"]["H"]) > 0.5 * L * math.tan(alpha) + 2 * D]
-    stat = stationary_windows([float(w["attrs"]["alpha"]) for w in use])
-    if stat["first"] is not None:
-        use = use[stat["first"]:]
+    cand = [w for w in wins if float(w["attrs"]["H"]) > 0.5 * L * math.tan(alpha) + 2 * D]
+    stat = stationary_windows([float(w["attrs"]["alpha"]) for w in cand])
     av = {"mu_w": mu_w, "mu_w_source": "case contact.wall_friction",
-          "mu0": mu0, "mu0_source": "tan(measured surface angle)", "windows_used": len(use),
-          "stationarity": stat}
-    if not use:
+          "mu0": mu0, "mu0_source": "tan(measured surface angle)", "stationarity": stat}
+    if not cand:
         av["status"] = "every window too close to the orifice for the tilted line"
+        av["windows_used"] = 0
         out["avalanche"] = av
         return out
     cal, cal_path = load_calibration(case)
     out["layer_rheology"] = layer_rheology(F, p["grains"]["density"], D, L, cal)
     mu0_model = cal["mu0"] if cal else mu0
     mu_w_model = calibrated_mu_w(cal, B / D)[0] if cal and "mu_w" in cal else mu_w
-    out["layer_momentum"] = layer_momentum(F, use, p["grains"]["density"], B, L, D, mu_w_model, mu0_model)
+    # every quantity a verdict rests on, tested for a trend across the windows; the
+    # verdicts use the windows from which all of them have settled
+    rho_s = p["grains"]["density"]
+    lm_all = layer_momentum(F, cand, rho_s, B, L, D, mu_w_model, mu0_model)
+    settled = window_stationarity(F, cand, lm_all, L, D)
+    out["window_stationarity"] = settled
+    first = settled["verdict_from"]
+    use = cand if first is None else cand[first:]
+    av["windows_used"] = len(use)
+    av["verdict_windows"] = "all (none stationary: no verdict)" if first is None else f"from window {first}"
+    out["layer_momentum"] = layer_momentum(F, use, rho_s, B, L, D, mu_w_model, mu0_model)
+    if out["layer_momentum"] is not None:
+        lm = out["layer_momentum"]
+        lm["closure_verdict"] = lm["largest_gap"] if first is not None else None
     if cal:
         # the calibrated rheology: the avalanche is then a prediction; chi and mu_w fitted
         # (with the calibrated mu0) are a check of the closures, not used by the curves
@@ -325,8 +341,10 @@ def fit_run(run_dir, z_min=None) -> dict:
         "per_window": per,
         "angle_model_minus_dem_deg": float(np.nanmean(dang)),
         "k_max_model_over_dem": float(np.nanmean(kr)),
-        # the issue's criterion: surface angle within 1.5 deg and k_max within 25 % in the mean
-        "prediction_matches": bool(abs(np.nanmean(dang)) <= 1.5 and abs(np.nanmean(kr) - 1) <= 0.25),
+        # surface angle within 1.5 deg and k_max within 25 % in the mean, over stationary
+        # windows only (None: no window is stationary, so no verdict)
+        "prediction_matches": (bool(abs(np.nanmean(dang)) <= 1.5 and abs(np.nanmean(kr) - 1) <= 0.25)
+                               if first is not None else None),
         "Qhat": m.Qhat, "h_a": m.h_a, "S_a": m.S_a,
         "I_max": scales.max_inertia_number(Q, B, D, av["mu_w"], av["mu0"], av["chi"], c0),
         "nrms_q": nrms(np.concatenate(qm), np.concatenate(qd)),
@@ -342,6 +360,26 @@ def fit_run(run_dir, z_min=None) -> dict:
     out["avalanche"] = av
     out["nrms"].update(q=av["nrms_q"], k=av["nrms_k"])
     return out
+
+
+def window_stationarity(F, cand, lm, L, D) -> dict:
+    """analysis.stationarity on the descent windows ``cand``: the layer's closures from the
+    momentum balance (``lm``, per window), its mean depth, the peak of k(x) and the surface
+    angle, each against the drawdown since the opening (in L)."""
+    H0 = float(np.asarray(F["timeseries"]["H"])[0])
+    n = len(cand)
+    dd = [(H0 - float(w["attrs"]["H"])) / L for w in cand]
+    q = {"surface_angle_deg": [math.degrees(float(w["attrs"]["alpha"])) for w in cand],
+         "layer_depth_over_D": [float(np.nanmean(w["h"])) / D if np.any(np.isfinite(w["h"])) else float("nan")
+                                for w in cand],
+         "k_max": [float(np.nanmax(w["k"])) if np.any(np.isfinite(w["k"])) else float("nan") for w in cand]}
+    if lm:
+        for k in ("mu_base", "wall_share", "wall_mu_mobilised", "flux_share"):
+            v = [float("nan")] * n
+            for r in lm["windows"]:
+                v[r["window"]] = r[k]
+            q[k] = v
+    return stationarity.windows_stationarity(dd, q)
 
 
 def layer_rheology(F, rho_s, D, L, cal=None) -> dict | None:
@@ -401,10 +439,11 @@ ANGLE_TOLERANCE_DEG = fl.ANGLE_TOLERANCE_DEG
 def stationary_windows(alphas_rad) -> dict:
     """The stationarity test of the descent windows: the surface has stopped changing from
     the first window whose angle and every later one's lie within ANGLE_TOLERANCE_DEG of
-    their median. ``first`` is None when even the last two windows differ by more (no
-    stationary stretch: all windows are then used, and the flag says so)."""
+    their median, over three windows or more (two windows 3 deg apart would each lie within
+    1.5 deg of their median). ``first`` is None when no such stretch exists. The verdicts
+    rest on window_stationarity, which tests every quantity for a trend."""
     a = np.degrees(np.asarray(alphas_rad, float))
-    first = fl.stationary_from(a, ANGLE_TOLERANCE_DEG)
+    first = fl.stationary_from(a, ANGLE_TOLERANCE_DEG, min_tail=3)
     return {"angles_deg": a.tolist(), "tolerance_deg": ANGLE_TOLERANCE_DEG, "first": first,
             "stationary": first is not None}
 
@@ -465,7 +504,7 @@ def layer_momentum(F, use, rho_s, B, L, D, mu_w, mu0) -> dict | None:
     windows with the standard error of the mean across them (the windows are disjoint
     stretches of the run)."""
     per = []
-    for w in use:
+    for i, w in enumerate(use):
         if "sigma_xz" not in w or "h" not in w:
             continue
         a = float(w["attrs"]["alpha"])
@@ -502,7 +541,7 @@ def layer_momentum(F, use, rho_s, B, L, D, mu_w, mu0) -> dict | None:
                                                     "wall_sn_int", "overburden_int")}
         ob = S["overburden"]
         per.append({
-            "window": len(per), "stations": int(m.sum()),   # index among the windows used
+            "window": i, "stations": int(m.sum()),   # index among the windows given
             "tan_alpha": math.tan(a), "G_over_ob": S["G"] / ob,
             "mu_base": -S["T_b"] / S["sigma_nn_b"], "r_base": S["sigma_nn_b"] / ob,
             "mu_base_deeper_by_D": mu_shift[0], "mu_base_shallower_by_D": mu_shift[1],

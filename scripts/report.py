@@ -119,7 +119,9 @@ def _momentum_rows(lm):
         ("walls: normal stress / hydrostatic overburden (model 1)", v("wall_normal_ratio")),
         ("inertia: kinetic momentum-flux gradient share", v("inertia_share", ".4f")),
         ("closure departing most from the model (share of the slope)",
-         f"{names[lm['largest_gap']]}: {gaps[lm['largest_gap']]:+.3f}; all: "
+         ("" if lm.get("closure_verdict", lm["largest_gap"]) else
+          "NO VERDICT (no stationary window); largest in the windows as they are: ")
+         + f"{names[lm['largest_gap']]}: {gaps[lm['largest_gap']]:+.3f}; all: "
          + ", ".join(f"{k} {g:+.3f}" for k, g in gaps.items())),
     ]
 
@@ -501,7 +503,8 @@ def write_index(out_dir, fit, figs):
             *([("surface angle, model - DEM, per window (deg); k_max model / DEM",
                 ", ".join(f"{x['angle_model_deg'] - x['angle_dem_deg']:+.1f}" for x in av["per_window"])
                 + "; " + ", ".join(f"{x['k_max_model'] / x['k_max_dem']:.2f}" for x in av["per_window"])
-                + ("; MATCHES (within 1.5 deg and 25 %)" if av["prediction_matches"]
+                + ("; no verdict: no descent window is stationary" if av["prediction_matches"] is None
+                   else "; MATCHES (within 1.5 deg and 25 %)" if av["prediction_matches"]
                    else "; does NOT match (1.5 deg, 25 %): see the momentum balance for the closure that fails"))]
               if av.get("per_window") else []),
             ("NRMS q from the total flux over the layer (no V0 subtracted)", f"{av.get('nrms_q_flux', float('nan')):.3f}"),
