@@ -339,6 +339,14 @@ def _check_derived(p: dict, d: dict):
         # the drawdown of a fixed duration is a planning estimate: allow it to be 50 % low
         h_end = g["fill_height"] - 1.5 * (g["fill_height"] - h_end)
     h_low = max(h_clear, h_end)
+    if g["fill_height"] <= h_low:
+        # no transient can help: the fill itself is not above the lowest steady height
+        which = ("b + L/4 = orifice_opening + width / 4" if h_clear >= h_end
+                 else "the final height (drain.final_height, or where drain.duration ends)")
+        raise CaseError(
+            f"geometry.fill_height = {g['fill_height']} m: no steady window can exist; the steady "
+            f"drain needs the surface above {h_low:g} m ({which}), so fill_height must exceed "
+            f"{h_low:g} m (or the orifice be smaller than {g['fill_height'] - 0.25 * L:g} m)")
     if h_open <= h_low:
         raise CaseError(
             f"drain.transient_widths = {dr['transient_widths']}: no steady window is left; the "

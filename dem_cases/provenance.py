@@ -1,7 +1,8 @@
 """What physics a run directory holds, and which dumps belong to it.
 
 - ``physics_hash(run_dir)``: a hash of the rendered deck with its comments and layout
-  removed, of the meshes and of the controls the runner passes to LIGGGHTS. A case's description, a comment or a template's formatting
+  removed, and of the meshes: what decides the grains' trajectories. A case's
+  description, a comment or a template's formatting
   do not change it; a parameter that reaches LIGGGHTS does.
 - ``dumps/manifest.json``: written by the runner when a drain completes; the physics hash
   and the SHA-256 of every dump. The coarse-graining refuses dumps that are not in it,
@@ -75,18 +76,25 @@ def physics_hash(run_dir) -> str:
     if not deck.is_file():
         raise ProvenanceError(f"run directory {run_dir}: no rendered deck in.silo")
     h = hashlib.sha256(deck_physics_text(deck.read_text()).encode())
-    # the runner's own controls, passed to LIGGGHTS on its command line
-    h.update(json.dumps(run_controls(run_dir), sort_keys=True).encode())
     for m in sorted((run_dir / "meshes").glob("*.stl")):
         h.update(m.name.encode() + b"\0" + m.read_bytes())
     return h.hexdigest()[:16]
 
 
-def run_controls(run_dir) -> dict:
-    """The case values the runner passes to LIGGGHTS as variables (not in the deck)."""
-    info = json.loads((Path(run_dir) / "case.json").read_text())
-    return {"drain_steps": info["derived"]["drain_steps"],
-            "final_height": info["params"]["drain"]["final_height"]}
+def run_controls(params: dict, derived: dict) -> dict:
+    """How far the runner drains (passed to LIGGGHTS as variables, not in the deck): the
+    same trajectory, stopped at another point, is the same physics."""
+    return {"drain_steps": derived["drain_steps"], "final_height": params["drain"]["final_height"]}
+
+
+def extends(old: dict, new: dict) -> bool:
+    """Whether controls ``new`` drain at least as far as ``old`` did (a lower final
+    height, or more steps when the drain is set by its duration)."""
+    if (old["final_height"] is None) != (new["final_height"] is None):
+        return False
+    if new["final_height"] is not None:
+        return new["final_height"] <= old["final_height"]
+    return new["drain_steps"] >= old["drain_steps"]
 
 
 def file_sha256(path) -> str:

@@ -34,7 +34,7 @@ import numpy as np
 
 from .case import bulk_solid_fraction, steady_rows, surface_height, surface_height_from_count
 from .atomic import atomic_path, atomic_write
-from .provenance import MANIFEST, PHYSICS_STAMP, physics_hash, write_manifest
+from .provenance import MANIFEST, PHYSICS_STAMP, extends, physics_hash, run_controls, write_manifest
 
 THERMO_COLS = ["step", "time", "atoms", "ke", "rke", "meter_mass", "meter_count",
                "catch_mass", "catch_count", "zmax", "cpu"]
@@ -314,6 +314,7 @@ class Runner:
                 if steps_run else None,
                 "end_step": int(rows[-1, 0]), "grains_left": int(rows[-1, 2]),
                 "resumed_from": s0 if usable else None, "density": rho,
+                "controls": run_controls(self.params, self.derived),
                 "outflow_rate_kg_s": mdot, "outflow_linearity_R2": r2,
                 "steady_window_s": win,
                 "settled_solid_fraction": fill["solid_fraction"],
@@ -480,6 +481,18 @@ class Runner:
                 self.supersede(old)
             atomic_write(self.dir / PHYSICS_STAMP, now + "\n")
             (self.dir / "deck.sha").unlink(missing_ok=True)
+        controls = run_controls(self.params, self.derived)
+        if (self.dir / "dumps.done").exists():
+            done = json.loads((self.dir / "run.json").read_text()).get("controls", controls)
+            if done != controls and extends(done, controls):
+                # drain further: resume the finished run from its newest restart
+                self.say(f"{self.dir.name}: drains further than the finished run ({done} -> {controls}); "
+                         "resuming it from its newest restart")
+                (self.dir / "dumps.done").unlink()
+            elif done != controls:
+                raise RunError(f"{self.dir.name} finished with drain controls {done}; the case now asks "
+                               f"for {controls}, which stops earlier. The finished run is kept; to redo "
+                               f"it, move it aside first: mv {self.dir} {self.dir}-old")
         if (self.dir / "dumps.done").exists():
             # same deck as the complete run: nothing to redo; refresh the outflow checks
             # (cheap, from outflow.txt) and mark the run current for make

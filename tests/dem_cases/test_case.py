@@ -112,9 +112,22 @@ def test_a_silo_too_large_to_run_is_refused():
 
 
 def test_orifice_as_high_as_the_fill_is_refused():
-    # b = 34 mm in a fill of 40 mm: the steady window (H >= b + L/4) never opens
+    # b = 34 mm in a fill of 40 mm with L = 20 mm: b + L/4 = 39 mm lies below the fill,
+    # but by less than the case's transient of 0.2 L: the transient is what is in the
+    # way, and its range is [0, (40 - 39) / 20) = [0, 0.05)
     text = edit("geometry", "orifice_opening", "0.034")
-    with pytest.raises(CaseError, match=r"drain\.transient_widths = .*: no steady window is left"):
+    with pytest.raises(CaseError, match=r"drain\.transient_widths = .*: no steady window is left.*"
+                                        r"allowed range is \[0, 0\.05\)"):
+        parse_case(text)
+
+
+def test_an_orifice_above_the_fill_names_the_fill_not_the_transient():
+    # b = 38 mm: b + L/4 = 43 mm is above the fill of 40 mm: no transient can open a
+    # window (the range of transient_widths would be empty), so the message names the fill
+    # and the orifice
+    text = edit("geometry", "orifice_opening", "0.038")
+    with pytest.raises(CaseError, match=r"geometry\.fill_height = 0\.04 m: no steady window can exist; "
+                                        r"the steady drain needs the surface above 0\.043 m \(b \+ L/4"):
         parse_case(text)
 
 

@@ -47,6 +47,10 @@ def finished_run(run_dir):
     (run_dir / "fill.json").write_text(json.dumps({"atoms": 1000, "solid_fraction": 0.58,
                                                    "fill_height": 0.05, "time": 0.2, "step": 0}))
     (run_dir / "run.json").write_text(json.dumps({"np": 1}))
+    # thermo rows at the restarts' steps (step time atoms ke rke meter_mass meter_count
+    # catch_mass catch_count zmax cpu), so that a resume finds its meter totals
+    np.savetxt(run_dir / "thermo.txt", [[100, 0.3, 900, 0, 0, 1e-4, 100, 0, 0, 0.05, 1],
+                                        [200, 0.4, 800, 0, 0, 2e-4, 200, 0, 0, 0.05, 2]])
     pv.write_manifest(run_dir, (run_dir / "dumps").glob("dump.*.bin"))
     (run_dir / pv.PHYSICS_STAMP).write_text(pv.physics_hash(run_dir) + "\n")
     return {name: (run_dir / name).read_bytes() for name in OUTPUT_FILES}
@@ -196,3 +200,40 @@ def test_corrupt_ids_and_types_are_refused(cols, match):
     bounds.check(_frame())            # the clean frame passes
     with pytest.raises(ValueError, match=match):
         bounds.check(_frame(**cols))
+
+
+def test_a_drain_asked_to_stop_earlier_is_refused_and_kept(tmp_path, monkeypatch):
+    run = tmp_path / "run"
+    before = finished_run(run)
+    info = json.loads((run / "case.json").read_text())
+    done = pv.run_controls(info["params"], info["derived"])
+    done["drain_steps"] *= 2            # the finished run drained twice as long
+    (run / "run.json").write_text(json.dumps({"np": 1, "controls": done}))
+    failing_liggghts(tmp_path, monkeypatch)
+    with pytest.raises(RunError, match="which stops earlier. The finished run is kept; .* mv "):
+        Runner(run, np_=1, quiet=True).run()
+    assert {n: (run / n).read_bytes() for n in OUTPUT_FILES if n != "run.json"} == \
+        {n: b for n, b in before.items() if n != "run.json"}
+
+
+def test_a_drain_asked_to_go_further_resumes_the_finished_run(tmp_path, monkeypatch):
+    run = tmp_path / "run"
+    finished_run(run)
+    info = json.loads((run / "case.json").read_text())
+    done = pv.run_controls(info["params"], info["derived"])
+    done["drain_steps"] //= 2           # the finished run drained half as long
+    (run / "run.json").write_text(json.dumps({"np": 1, "controls": done}))
+    failing_liggghts(tmp_path, monkeypatch)
+    with pytest.raises(RunError, match="stand-in liggghts"):
+        Runner(run, np_=1, quiet=True).run()   # the drain is resumed (and fails here)
+    assert not (run / "dumps.done").exists()
+    assert (run / "dumps" / "dump.100.bin").exists() and (run / "fill.json").exists()
+    assert not list(run.glob("superseded-*"))
+
+
+def test_extends():
+    a = {"final_height": 0.05, "drain_steps": 10}
+    assert pv.extends(a, {"final_height": 0.04, "drain_steps": 10})
+    assert not pv.extends(a, {"final_height": 0.06, "drain_steps": 10})
+    assert pv.extends({"final_height": None, "drain_steps": 10}, {"final_height": None, "drain_steps": 20})
+    assert not pv.extends(a, {"final_height": None, "drain_steps": 20})
