@@ -18,7 +18,11 @@ RENDER_SRC   := dem_cases/case.py dem_cases/render.py dem_cases/template/in.silo
 CALIBRATIONS := $(wildcard dem_cases/calibration/*.json)
 
 .PHONY: help deps liggghts venv demo run render plateau estimate publish refit-reference reference reference-campaign crossings coarse-grain fit report campaign calibrate test test-slurm bench figures clean-case
-.SECONDARY:
+# The stages' outputs are never deleted as intermediates, yet a missing one is rebuilt: the
+# case's own are named explicitly below (render ... plateau), which keeps them out of make's
+# intermediate class; .PRECIOUS keeps the other cases' (a campaign's) after the build.
+.PRECIOUS: $(RUNS)/%/in.silo $(RUNS)/%/dumps.done $(RUNS)/%/fields.h5 $(RUNS)/%/fit.json \
+           $(RUNS)/%/plateau.json $(RUNS)/%/report/index.html
 .DELETE_ON_ERROR:
 
 help:  ## list the targets
@@ -77,7 +81,7 @@ $(RUNS)/%/fields.h5: $(RUNS)/%/dumps.done $(ANALYSIS_SRC)
 	$(VENV)/bin/silo-coarse-grain --case $(RUNS)/$*/case.json --dumps '$(RUNS)/$*/dumps/dump.*.bin' \
 	    --outflow $(RUNS)/$*/outflow.txt -o $@
 
-$(RUNS)/%/fit.json: $(RUNS)/%/fields.h5 scripts/fit.py $(MODEL_SRC) $(CALIBRATIONS)
+$(RUNS)/%/fit.json: $(RUNS)/%/fields.h5 scripts/fit.py scripts/silo_io.py analysis/stationarity.py analysis/fields.py $(MODEL_SRC) $(CALIBRATIONS)
 	$(VENV)/bin/silo-fit $(RUNS)/$*
 
 # the kernel-width plateau (three more coarse-grainings of the dumps): made for the demo
@@ -85,7 +89,7 @@ $(RUNS)/%/fit.json: $(RUNS)/%/fields.h5 scripts/fit.py $(MODEL_SRC) $(CALIBRATIO
 $(RUNS)/%/plateau.json: $(RUNS)/%/dumps.done $(ANALYSIS_SRC) scripts/fit.py scripts/plateau.py | $(VENV)/.installed
 	$(PY) scripts/plateau.py $(RUNS)/$*
 
-$(RUNS)/%/report/index.html: $(RUNS)/%/fit.json scripts/report.py
+$(RUNS)/%/report/index.html: $(RUNS)/%/fit.json scripts/report.py scripts/silo_io.py
 	$(VENV)/bin/silo-report $(RUNS)/$*
 
 crossings: | $(VENV)/.installed  ## the discharge counted from grains crossing planes (needs the dumps)
@@ -98,7 +102,7 @@ render:       $(RUNS)/$(CASE)/in.silo
 run:          $(RUNS)/$(CASE)/dumps.done
 coarse-grain: $(RUNS)/$(CASE)/fields.h5
 fit:          $(RUNS)/$(CASE)/fit.json
-report:       $(RUNS)/$(CASE)/report/index.html
+report:       $(RUNS)/$(CASE)/fields.h5 $(RUNS)/$(CASE)/fit.json $(RUNS)/$(CASE)/report/index.html
 plateau:      $(RUNS)/$(CASE)/plateau.json
 	@$(MAKE) --no-print-directory -W $(RUNS)/$(CASE)/fit.json report CASE=$(CASE) >/dev/null
 
@@ -108,7 +112,7 @@ demo: deps
 	@echo "report: $(RUNS)/demo/report/index.html"
 
 # -------------------------------------------------------------------- campaign
-reports/campaign/index.html: $(foreach c,$(CAMPAIGN),$(RUNS)/$(c)/fit.json) scripts/campaign.py
+reports/campaign/index.html: $(foreach c,$(CAMPAIGN),$(RUNS)/$(c)/fit.json) scripts/campaign.py scripts/ladder.py scripts/silo_io.py
 	$(PY) scripts/campaign.py $(foreach c,$(CAMPAIGN),$(RUNS)/$(c)) -o reports/campaign
 
 # with -jN give each run 1 rank (make -j2 campaign NP=1): N runs then share the cores

@@ -30,7 +30,7 @@ from dem_cases.case import (bulk_solid_fraction, deep_rows_top, deep_rows_top_ne
 from . import dumps as dmp
 from . import fields as fl
 from .grid import Accumulator, Grid
-from dem_cases.atomic import atomic_path
+from dem_cases.atomic import atomic_path, require_writable
 from dem_cases.provenance import harness_version, verify_dumps
 from model.scales import G
 
@@ -785,6 +785,7 @@ def main(argv=None):
                     help="skip an incomplete last frame (a run still writing)")
     a = ap.parse_args(argv)
     try:
+        require_writable(Path(a.output).resolve().parent)   # before the work, not after it
         info = load_case_info(a.case)
         run_json = Path(a.case).with_name("run.json")   # written by dem_cases.run
         run_info = json.loads(run_json.read_text()) if run_json.is_file() else None
@@ -793,6 +794,8 @@ def main(argv=None):
                            run_info=run_info, transient=a.transient)
     except (ValueError, dmp.DumpError) as exc:   # ProvenanceError is a ValueError
         sys.exit(f"error: {exc}")
+    except OSError as exc:   # a read-only run directory, a full disk: nothing was replaced
+        sys.exit(f"error: {exc.filename or a.output}: {exc.strerror or exc}; {a.output} not written")
     except KeyboardInterrupt:
         sys.exit(f"\ninterrupted: {a.output} not written (outputs appear only when complete)")
     at = res["attrs"]

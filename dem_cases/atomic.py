@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import tempfile
 from pathlib import Path
 
 
@@ -34,3 +35,13 @@ def atomic_write(path, data):
             tmp.write_bytes(data)
         else:
             tmp.write_text(data)
+
+
+def require_writable(folder):
+    """Refuse before any work when outputs cannot be written into ``folder``."""
+    folder = Path(folder)
+    try:
+        with tempfile.NamedTemporaryFile(dir=folder, prefix=".write-check"):
+            pass
+    except OSError as exc:
+        raise PermissionError(exc.errno, f"cannot write in {folder} ({exc.strerror})", str(folder)) from None

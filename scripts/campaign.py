@@ -26,7 +26,7 @@ import numpy as np  # noqa: E402
 from scipy.optimize import curve_fit  # noqa: E402
 
 from scripts import ladder  # noqa: E402
-from scripts.silo_io import atomic_json, load_json_output, replace_dir, save_figure  # noqa: E402
+from scripts.silo_io import atomic_json, command_line, load_fit, replace_dir, save_figure  # noqa: E402
 
 from model import kinematic  # noqa: E402
 from model.scales import G  # noqa: E402
@@ -417,12 +417,13 @@ def beverloo(b_minus, C, k, D):
     return C * np.sqrt(G) * np.clip(b_minus - k * D, 0, None) ** 1.5
 
 
+@command_line
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("runs", nargs="+")
     ap.add_argument("-o", "--out", default="reports/campaign")
     a = ap.parse_args(argv)
-    fits = [load_json_output(Path(r) / "fit.json") for r in a.runs]
+    fits = [load_fit(Path(r) / "fit.json") for r in a.runs]
     out = Path(a.out)
     tmp = out.with_name(out.name + ".tmp")
     shutil.rmtree(tmp, ignore_errors=True)

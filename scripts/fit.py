@@ -21,7 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
-from scripts.silo_io import ROOT, atomic_json, layer_cells, load_run, nrms, wall_slip_speed, windows
+from scripts.silo_io import (ROOT, atomic_json, command_line, layer_cells, load_run, nrms,
+                             require_writable, wall_slip_speed, windows)
 
 from analysis import fields as fl  # noqa: E402
 from analysis import stationarity  # noqa: E402
@@ -134,7 +135,7 @@ def deep_verdict(deep, Q, L, b, D, z_min=None) -> dict:
     solid-flux J_max/Q with its block-bootstrap error, rows above z_min (default
     model.calibrate.default_z_min(b, D)) seen in at least a quarter of the steady frames."""
     if "jmax_over_Q_se" not in deep:
-        raise SystemExit("error: fields.h5 has no per-row errors (deep/jmax_over_Q_se): "
+        raise ValueError("fields.h5 has no per-row errors (deep/jmax_over_Q_se): "
                          "coarse-grain the run again with this version")
     rule = "given"
     if z_min is None:
@@ -232,7 +233,7 @@ def fit_run(run_dir, z_min=None) -> dict:
     try:
         verdict = deep_verdict(deep, Q, L, b, D, z_min)
     except ValueError as exc:
-        raise SystemExit(f"error: {run_dir}: {exc}") from None
+        raise ValueError(f"{run_dir}: {exc}") from None
     Z, X = deep["Z"], deep["Xhalf"]
     ok = np.zeros(len(Z), bool)
     ok[np.searchsorted(Z, verdict["Z_data"])] = True
@@ -574,6 +575,7 @@ def layer_momentum(F, use, rho_s, B, L, D, mu_w, mu0) -> dict | None:
             "largest_gap": max(gaps, key=lambda k: abs(gaps[k]))}
 
 
+@command_line
 def main(argv=None):
     argv = argv if argv is not None else sys.argv[1:]
     import argparse
@@ -583,6 +585,7 @@ def main(argv=None):
                     help="lowest row height (m) in the K fit; default max(2 b, 10 D)")
     a = ap.parse_args(argv)
     run_dir = Path(a.run_dir)
+    require_writable(run_dir)
     res = fit_run(run_dir, a.z_min)
     run_json = run_dir / "run.json"
     if run_json.is_file():

@@ -16,7 +16,7 @@ import sys
 from pathlib import Path
 
 from dem_cases.atomic import atomic_write
-from scripts.silo_io import ROOT, load_fields
+from scripts.silo_io import ROOT, command_line, load_fields
 
 FILES = ("case.json", "fields.h5", "fit.json", "run.json", "fill.json", "outflow.txt")
 OPTIONAL = ("plateau.json", "plateau.png",   # the kernel-width plateau, when made
@@ -85,6 +85,7 @@ def refit(ref_dir) -> Path:
     return ref_dir
 
 
+@command_line
 def main(argv=None):
     argv = sys.argv[1:] if argv is None else argv
     if len(argv) == 2 and argv[0] == "--refit":

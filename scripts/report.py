@@ -22,7 +22,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from dem_cases.atomic import atomic_write
-from scripts.silo_io import (atomic_json, layer_cells, load_json_output, load_run,  # noqa: E402
+from scripts.silo_io import (atomic_json, command_line, layer_cells, load_fit, load_json_output, load_run, require_writable,  # noqa: E402
                               replace_dir, save_figure, wall_slip_speed, windows)
 
 from model import avalanche, kinematic  # noqa: E402
@@ -546,8 +546,9 @@ orifice b = {fit['b'] * 1e3:.1f} mm ({fit['geometry']}). Numbers also in <a href
 
 def report(run_dir):
     run_dir = Path(run_dir)
+    require_writable(run_dir)
     case, F = load_run(run_dir)
-    fit = load_json_output(run_dir / "fit.json")
+    fit = load_fit(run_dir / "fit.json")
     out = run_dir / "report.tmp"
     shutil.rmtree(out, ignore_errors=True)
     out.mkdir(parents=True)
@@ -593,6 +594,7 @@ def report(run_dir):
     print(f"report: {final / 'index.html'}")
 
 
+@command_line
 def main(argv=None):
     argv = sys.argv[1:] if argv is None else argv
     if len(argv) != 1:

@@ -5,52 +5,134 @@ as packages."""
 from __future__ import annotations
 
 import json
+import shutil
 from pathlib import Path
 
 import h5py
 import numpy as np
 
-from dem_cases.atomic import atomic_path, atomic_write
+from dem_cases.atomic import atomic_path, atomic_write, require_writable  # noqa: F401
 
 ROOT = Path(__file__).resolve().parent.parent
 
 
+class StageInputError(ValueError):
+    """An input a stage cannot use (missing, damaged, or not written by this harness);
+    the message names the file and what is wrong with it."""
+
+    def __init__(self, path, reason, missing=False):
+        self.path, self.reason, self.missing = Path(path), reason, missing
+        super().__init__(f"{path}: {reason}")
+
+
+# what every fields.h5 of this harness holds (the fit and the report read these)
+FIELDS_REQUIRED_ATTRS = ("Q", "c0", "Hdot", "Q_meter", "Q_ratio")
+FIELDS_REQUIRED = ("deep/Z", "deep/Xhalf", "deep/W", "deep/J", "deep/Jmax", "deep/Xmax",
+                   "deep/jmax_over_Q_se", "timeseries/H")
+# what every fit.json holds, with its type (the report and the campaign read these)
+FIT_REQUIRED = {"case": str, "geometry": str, "L": float, "B": float, "D": float, "b": float,
+                "K": float, "K_stderr": float, "Q": float, "Q_meter": float, "lambda": float,
+                "Z_data": list, "Jmax_data": list, "Jmax_se_data": list, "avalanche": dict}
+
+
 def load_fields(path) -> dict:
-    """fields.h5 as nested dicts of numpy arrays, attributes under 'attrs'."""
+    """fields.h5 as nested dicts of numpy arrays, attributes under 'attrs'. Never
+    changes the file; raises StageInputError when it is missing, unreadable or lacks
+    what every fields.h5 of this harness holds."""
     def grp(g):
         out = {k: (grp(v) if isinstance(v, h5py.Group) else v[()]) for k, v in g.items()}
         out["attrs"] = {k: (v.decode() if isinstance(v, bytes) else v) for k, v in g.attrs.items()}
         return out
+    path = Path(path)
+    if not path.exists():
+        raise StageInputError(path, "does not exist: run `make coarse-grain CASE=...` first", missing=True)
     try:
         with h5py.File(path, "r") as f:
-            return grp(f)
-    except FileNotFoundError:
-        raise SystemExit(f"error: {path} does not exist: run `make coarse-grain CASE=...` first") from None
+            F = grp(f)
     except OSError as exc:
-        # an unreadable output must not block make: remove it so that the stage reruns
-        Path(path).unlink(missing_ok=True)
-        raise SystemExit(f"error: {path} is not a readable HDF5 file ({exc}); removed it, "
-                         "rerun make to rebuild it") from None
+        raise StageInputError(path, f"not a readable HDF5 file ({exc})") from None
+    for name in FIELDS_REQUIRED:
+        node = F
+        for part in name.split("/"):
+            node = node.get(part) if isinstance(node, dict) else None
+        if node is None:
+            raise StageInputError(path, f"has no dataset {name}: not a fields.h5 of this harness "
+                                        "(or of a version before per-row errors)")
+    missing = [k for k in FIELDS_REQUIRED_ATTRS if k not in F["attrs"]]
+    if missing:
+        raise StageInputError(path, f"has no attribute {missing[0]}: not a fields.h5 of this harness")
+    return F
 
 
-def load_json_output(path) -> dict:
-    """A JSON output of an earlier stage (fit.json); an unreadable one is removed so that
-    make rebuilds it."""
+def _type_ok(v, t) -> bool:
+    if t is float:
+        return isinstance(v, (int, float)) and not isinstance(v, bool)
+    return isinstance(v, t)
+
+
+def load_json_output(path, required: dict | None = None) -> dict:
+    """A JSON output of an earlier stage (fit.json): an object with the ``required`` keys
+    of the given types. Never changes the file; raises StageInputError otherwise."""
     path = Path(path)
+    if not path.exists():
+        raise StageInputError(path, "does not exist: run the earlier stage first", missing=True)
     try:
-        return json.loads(path.read_text())
-    except FileNotFoundError:
-        raise SystemExit(f"error: {path} does not exist: run the earlier stage first") from None
-    except ValueError as exc:
-        path.unlink(missing_ok=True)
-        raise SystemExit(f"error: {path} is not valid JSON ({exc}); removed it, rerun make to "
-                         "rebuild it") from None
+        obj = json.loads(path.read_text())
+    except (ValueError, UnicodeDecodeError) as exc:
+        raise StageInputError(path, f"not valid JSON ({exc})") from None
+    if not isinstance(obj, dict):
+        raise StageInputError(path, f"holds a JSON {type(obj).__name__}, not an object")
+    for k, t in (required or {}).items():
+        if k not in obj:
+            raise StageInputError(path, f"has no key {k!r}: not an output of this harness's stage")
+        if not _type_ok(obj[k], t):
+            raise StageInputError(path, f"key {k!r} is {type(obj[k]).__name__} {obj[k]!r:.40}, "
+                                        f"expected {t.__name__}")
+    return obj
+
+
+def load_fit(path) -> dict:
+    return load_json_output(path, FIT_REQUIRED)
 
 
 def load_run(run_dir) -> tuple[dict, dict]:
     run_dir = Path(run_dir)
-    case = json.loads((run_dir / "case.json").read_text())
+    case = load_json_output(run_dir / "case.json", {"params": dict, "derived": dict})
     return case, load_fields(run_dir / "fields.h5")
+
+
+def set_aside(path) -> str:
+    """What the command line does with an input it refused: inside a run directory (one
+    with a rendered deck) the file is renamed to <name>.refused, so that the next make
+    rebuilds it; anywhere else (reference/, a user's folder) it is left as it is."""
+    path = Path(path)
+    if not path.exists() or not (path.parent / "in.silo").is_file():
+        return "left as it is"
+    dest = path.with_name(path.name + ".refused")
+    if dest.is_dir():
+        shutil.rmtree(dest)
+    path.rename(dest)
+    return f"moved to {dest.name}; the next make rebuilds {path.name}"
+
+
+def command_line(fn):
+    """Entry point wrapper: a refused input or an output that cannot be written ends the
+    command with one line naming the file, and exit code 1, never a traceback."""
+    import functools
+    import sys
+
+    @functools.wraps(fn)
+    def wrapped(*a, **k):
+        try:
+            return fn(*a, **k)
+        except StageInputError as exc:
+            what = "" if exc.missing else f" ({set_aside(exc.path)})"
+            sys.exit(f"error: {exc}{what}")
+        except OSError as exc:   # a read-only folder, a full disk: the old output is untouched
+            sys.exit(f"error: {exc.filename or ''}: {exc.strerror or exc}; nothing was replaced")
+        except ValueError as exc:  # a run the stage cannot handle (too few rows, bad option)
+            sys.exit(f"error: {exc}")
+    return wrapped
 
 
 def atomic_json(path, obj):
@@ -75,7 +157,6 @@ def save_figure(fig, path):
 
 def replace_dir(tmp, final):
     """Swap a finished output folder into place, so a crash never leaves a half report."""
-    import shutil
     tmp, final = Path(tmp), Path(final)
     old = final.with_name(final.name + ".old")
     if final.exists():
