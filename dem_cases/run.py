@@ -345,7 +345,7 @@ class Runner:
     def _liggghts(self, variables, log, total_steps, stage, first_step=0):
         cmd = liggghts_command(self.np, "in.silo", variables, log)
         proc = spawn(cmd, self.dir, pass_fds=[self._lock.fileno()])
-        lines, t0, last = [], time.time(), 0.0
+        lines, t0, last, done0 = [], time.time(), 0.0, None
         dt = self.derived["timestep"]
         num_re = re.compile(r"^\s*\d+(\s+[-+0-9.eE]+){%d}\s*$" % (len(THERMO_COLS) - 1))
         try:
@@ -394,11 +394,14 @@ class Runner:
                         # stopping at a final height: progress is the share of grains gone
                         n0 = self._rows[0][2] if self._rows else self._fill["atoms"]
                         done = (n0 - row[2]) / max(n0 - self._n_stop, 1)
-                    rate = (now - t0) / max(done, 1e-9)
+                    if done0 is None:
+                        done0 = done   # a resumed run: what was done before it
+                    # wall time per unit of progress, from this process's own progress
+                    per_done = (now - t0) / max(done - done0, 1e-9)
                     extra = ""
                     if stage == "drain":
                         extra = f", {int(row[2])} grains, {int(row[6] + row[8])} out"
-                        eta = f", ETA {_fmt_time(rate - (now - t0))}" if done > 0.02 else ""
+                        eta = f", ETA {_fmt_time((1 - done) * per_done)}" if done - done0 > 0.02 else ""
                     else:
                         eta = ""
                     of = "" if stage == "drain" and self._n_stop > 0 else f"/{int(total_steps)}"

@@ -86,8 +86,14 @@ def test_gaussian_kernel_weights_are_the_cell_integrals():
     # the kernel is cut at 3 widths + 1 cell and renormalised: the cells it keeps carry
     # the exact integrals divided by the kept mass (>= 0.9946), those beyond are zero
     kept = got > 0
-    assert np.allclose(got[kept] * ref[kept].sum() / got[kept].sum(), ref[kept], rtol=1e-12)
-    assert got.sum() == pytest.approx(V, rel=1e-12)
+    # compared in units of V (values up to ~0.15) with no absolute tolerance: np.allclose's
+    # default atol of 1e-8 would exceed every cell's volume (<= 5.2e-10) and pass anything;
+    # 1e-12 relative is what erf differences reach in double precision
+    scaled = got[kept] * ref[kept].sum() / got[kept].sum() / V
+    np.testing.assert_allclose(scaled, ref[kept] / V, rtol=1e-11, atol=0)
+    # the kept mass is renormalised by the product of the erf values at the cut, which
+    # differs from the sum of the kept cells' erf differences by ~4e-9 here
+    assert got.sum() / V == pytest.approx(1.0, rel=1e-8, abs=0)
     assert ref[~kept].sum() < 6e-3 * V
 
 

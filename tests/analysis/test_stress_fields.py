@@ -75,3 +75,44 @@ def test_uniform_stress_state_is_recovered_with_its_sign(tmp_path):
     # the window (descending-frame) fields carry the same state
     w = res["surface"][0]["fields"]
     assert np.nanmedian(w["sigma_zz"][np.isfinite(w["sigma_zz"]) & (w["phi"] > 0.5)]) == pytest.approx(P0, rel=0.05)
+
+
+def test_kinetic_shear_stress_has_the_sign_of_the_momentum_flux(tmp_path):
+    """Velocity fluctuations correlated between x and z, u' = w' = S xi (one standard
+    normal xi per grain and frame), and no contact shear: the kinetic shear stress is the
+    momentum flux rho_s phi <u'w'> = rho_s phi S^2, positive in the compressive-positive
+    convention (as sigma_xx's kinetic part is rho_s phi <u'^2>). A sign slip in the
+    kinetic xz term gives -rho_s phi S^2."""
+    rng = np.random.default_rng(11)
+    L, B, D, c, S = 0.03, 0.005, 0.001, 0.58, 0.05
+    frames = make_frames(rng, L=L, B=B, D=D, K=1.5e-3, Q=1e-7, H0=0.05, n_frames=12, c=c,
+                         frame_dt=0.1, positions="jittered")
+    out = []
+    for step, d in frames:
+        d = d.copy()
+        vol = 4 / 3 * np.pi * d[:, 8] ** 3
+        share = vol / c
+        n = len(d)
+        xi = S * rng.standard_normal(n)
+        d[:, 5] += xi
+        d[:, 7] += xi
+        sc = np.column_stack([-P0 * share, -P0 * share, -P0 * share, np.zeros(n)])
+        wf = np.column_stack([np.zeros(n), np.zeros(n), SN0 * 2 * share / B])
+        out.append((step, np.column_stack([d, np.zeros((n, 4)), sc, wf])))
+    for s, d in out:
+        write_binary(tmp_path / f"dump.{s}.bin", [(s, d)])
+    res = cg.coarse_grain(case_info(L, B, D), str(tmp_path / "dump.*.bin"), tmp_path / "f.h5",
+                          quiet=True, columns=COLUMNS + STRESS_COLUMNS, deep_margin=0.01)
+    deep = res["deep"]
+    X, Z = deep["X"], deep["Z"]
+    inner = (X > -L + 2 * D) & (X < -2 * D)
+    rows = (Z > 3 * D) & np.isfinite(deep["phi"]).all(axis=1)
+    sel = np.ix_(rows, inner)
+    phi = np.nanmean(deep["phi"][sel])
+    want = 2450 * phi * S ** 2          # 3.6 Pa
+    # 10 %: the sampling of <xi^2> over ~10 grains x 12 frames per cell, averaged over
+    # the interior cells, and the density noise of the packing
+    assert np.nanmean(deep["sigma_k_xz"][sel]) == pytest.approx(want, rel=0.1)
+    assert np.nanmean(deep["sigma_xz"][sel]) == pytest.approx(want, rel=0.1)
+    # and the normal kinetic stresses carry the same fluctuation (x and z)
+    assert np.nanmean(deep["sigma_zz"][sel]) - P0 == pytest.approx(want, rel=0.1)
