@@ -129,8 +129,9 @@ def test_confined_wall_friction_of_sliding_and_rolling_grains(tmp_path, rng):
     assert w["mu_along"] == pytest.approx(mu_c / 2, rel=1e-6)
     assert w["mu_tangential"] == pytest.approx(mu_c / 2, rel=1e-6)
     assert w["sliding_fraction"] == pytest.approx(0.5, rel=1e-6)
-    # half the contacts roll (slip 0), half slide without spin (slip = speed): median 0.5
-    assert w["slip_over_speed_median"] == pytest.approx(0.5, abs=0.5)
+    # exactly half the contacts roll (slip 0 to rounding) and half slide without spin
+    # (slip = speed): the median of an even count is the mean of the middle pair, 0 and 1
+    assert w["slip_over_speed_median"] == pytest.approx(0.5, abs=1e-9)
     assert all(b["mu_along"] == pytest.approx(mu_c / 2, rel=0.3) for b in w["speed_bins"])
 
 

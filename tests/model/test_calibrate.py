@@ -10,7 +10,8 @@ def test_fit_recovers_K_from_exact_data():
     Z = np.linspace(0.01, 0.3, 12)
     J = kinematic.max_current(Z * K / L ** 2)[0]
     Kf, se = calibrate.fit_kinematic_constant(Z, J, L)
-    assert Kf == pytest.approx(K, rel=1e-3)   # the issue's target; exact data give ~1e-9
+    # exact data: the inverse of (4.5) is solved to ~1e-10, so K comes back to ~1e-9
+    assert Kf == pytest.approx(K, rel=1e-8)
     assert se < 1e-6 * K
 
 
@@ -140,3 +141,31 @@ def test_four_rows_give_halves_of_two(rng):
     assert not vs["halves_agree"] and vs["halves_differ_by"] > 0
     with pytest.raises(ValueError, match="at least 2 rows"):
         calibrate.fit_rows(Z[:1], j[:1], se[:1], L)
+
+
+def test_rows_are_weighted_by_their_errors():
+    """Rows whose J_max/Q come from an independent J^max (the cosine series of
+    tests/model/test_estimators.py) at Z^ = K Z / L^2 + delta, with one row far off
+    (delta = 0.1) but measured badly (se 25 times the others'). The fit must be the
+    weighted line through the origin in Z^, kappa = sum(w x y) / sum(w y^2) with
+    w = (|dZ^/dj| se)^-2, computed here from the series; with equal weights the bad row
+    would pull K up by about 15 %."""
+    from tests.model.test_estimators import jmax_cosine_series
+    L, K = 0.03, 2e-3
+    Z = np.linspace(0.02, 0.08, 8)
+    delta = np.zeros(Z.size)
+    delta[-1] = 0.1
+    x = K * Z / L ** 2 + delta
+    j = jmax_cosine_series(x)
+    se = np.full(Z.size, 0.002)
+    se[-1] = 0.05
+    h = 1e-5
+    slope = (jmax_cosine_series(x + h) - jmax_cosine_series(x - h)) / (2 * h)
+    w = 1 / (se / np.abs(slope)) ** 2
+    y = Z / L
+    K_weighted = float(np.sum(w * x * y) / np.sum(w * y * y)) * L
+    K_equal = float(np.sum(x * y) / np.sum(y * y)) * L
+    assert abs(K_equal / K_weighted - 1) > 0.1        # the test can tell the two apart
+    f = calibrate.fit_rows(Z, j, se, L)
+    # 1e-5: the series' maximum on a grid of 4001 points against the model's inverse
+    assert f["K"] == pytest.approx(K_weighted, rel=1e-5)
