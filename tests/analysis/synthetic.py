@@ -1,15 +1,14 @@
 """Synthetic silo dumps with a known flow field, written in LIGGGHTS's own formats.
 
 Grains sit at random positions below a flat free surface that descends at Hdot = -Q/L;
-each grain carries the kinematic model's velocity (Nedderman-Tuzun with a chosen K) at its
-position; the count falls from frame to frame as the silo drains. The writers follow the
+each grain carries the kinematic model's velocity (Nedderman-Tuzun with a chosen K, from an
+image sum written here, not from model.kinematic, so that an error there cannot cancel
+in a test of the chain) at its position; the count falls from frame to frame as the silo drains. The writers follow the
 dump layouts independently of the harness's readers.
 """
 import struct
 
 import numpy as np
-
-from model.kinematic import DeepFlow
 
 COLUMNS = ("id", "type", "x", "y", "z", "vx", "vy", "vz", "radius")
 
@@ -19,6 +18,34 @@ COLUMNS = ("id", "type", "x", "y", "z", "vx", "vy", "vz", "radius")
 # moving at 0-2, 2-5, 5-10, 10-20 and 20-50 mm/s (20 frames, rows 12-30 mm above the
 # orifice), close to 1.2 mm/s x (|v| / 1 mm/s)^(1/2): DEM_NOISE is that prefactor.
 DEM_NOISE = 1.2e-3
+
+
+class ImageSumFlow:
+    """The kinematic deep flow of a side orifice at X = 0, silo -L < X < 0, written here
+    independently of model.kinematic: the point sink's Green function G = (pi Z^)^-1/2
+    exp(-X^2 / 4 Z^) (integral 2) and its mirror images at X^ = 2k, summed by brute force,
+    W^ = -sum_k G(X^ - 2k, Z^), U^ = -dW^/dX^ = -sum_k G(X^ - 2k, Z^) (X^ - 2k) / (2 Z^)
+    (Nedderman-Tuzun, the paper's (2.1) and (2.8)); W = W^ Q / L, U = U^ K Q / L^2."""
+
+    IMAGES = 40     # |k| <= 40: the last image weighs exp(-1600 / Z^), nothing for Z^ < 40
+
+    def __init__(self, L, K, Q):
+        self.L, self.K, self.Q = L, K, Q
+
+    def _terms(self, X, Z):
+        Xh = np.asarray(X, float)[..., None] / self.L
+        Zh = np.asarray(Z, float)[..., None] * self.K / self.L ** 2
+        d = Xh - 2.0 * np.arange(-self.IMAGES, self.IMAGES + 1)
+        G = np.exp(-d ** 2 / (4 * Zh)) / np.sqrt(np.pi * Zh)
+        return G, d, Zh
+
+    def W(self, X, Z):
+        G, _, _ = self._terms(X, Z)
+        return -G.sum(axis=-1) * self.Q / self.L
+
+    def U(self, X, Z):
+        G, d, Zh = self._terms(X, Z)
+        return -(G * d / (2 * Zh)).sum(axis=-1) * self.K * self.Q / self.L ** 2
 
 
 def make_frames(rng, L=0.03, B=0.005, D=0.001, K=1.5e-3, Q=5e-4, H0=0.09, zf=-0.003,
@@ -34,7 +61,7 @@ def make_frames(rng, L=0.03, B=0.005, D=0.001, K=1.5e-3, Q=5e-4, H0=0.09, zf=-0.
     packing). ``tilt``: the surface angle (degrees) of each frame, a sequence; the free
     surface is then the plane through (-L/2, H) falling towards the side orifice (for a
     bottom orifice, towards the centre from both walls), with the same mean height H."""
-    flow = DeepFlow(L, K, Q)
+    flow = ImageSumFlow(L, K, Q)
     side = orifice == "side"
     span = L if side else 2 * L
     r = 0.5 * D

@@ -102,7 +102,8 @@ def test_quoted_error_covers_the_scatter_with_dem_noise(tmp_path):
     for seed in range(16):
         d = tmp_path / f"s{seed}"
         d.mkdir()
-        fit, _ = measure(d, np.random.default_rng(1000 + seed), noise=DEM_NOISE, **g)
+        # seeds 5000-5015: not the 1000-1015 on which the factor was measured
+        fit, _ = measure(d, np.random.default_rng(5000 + seed), noise=DEM_NOISE, **g)
         K.append(fit["K"] / g["K"])
         se.append(fit["K_se"] * calibrate.INSTRUMENT_SE_FACTOR / g["K"])
     K, se = np.array(K), np.array(se)
