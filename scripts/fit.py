@@ -100,21 +100,34 @@ def fit_chi(L, K, Q, B, D, mu_w, mu0, wins):
     chi, mw = float(math.exp(res.x[0])), float(math.exp(res.x[1]))
     at_bound = [name for name, v, lo, hi in (("chi", chi, 0.02, 50.0), ("mu_w", mw, 0.01, 2.0))
                 if v < 1.02 * lo or v > hi / 1.02]
-    return {"chi": chi, "chi_se": chi * float(se[0]), "mu_w": mw, "mu_w_se": mw * float(se[1]),
-            "at_bound": at_bound,
+    out = {"chi": chi, "chi_se": chi * float(se[0]), "mu_w": mw, "mu_w_se": mw * float(se[1]),
+           "at_bound": at_bound, "chi_optimum": chi, "mu_w_optimum": mw}
+    # a parameter at the optimiser's bound is not a measurement: no value, no error
+    for name in at_bound:
+        out[name] = out[f"{name}_se"] = None
+    return {**out,
             "mu0_held": mu0, "chi2_dof": float(np.sum(res.fun ** 2)) / dof,
             "fitted_to": "h(x) and the surface angle of each descent window (mu0 held)"}
 
 
-def load_calibration(case):
-    """The committed calibration (dem_cases/calibration/*.json) whose material parameters
-    are exactly those of this case, or (None, None)."""
+def _material_key(mat: dict) -> dict:
+    """A material's parameters without the grain diameter: mu(I), with I = gamma-dot D /
+    (P / rho_s)^1/2, and the wall friction are dimensionless, and for grains this stiff
+    (E / (rho_s g D) ~ 1e6) they depend on the size only through I (GDR MiDi 2004), so
+    one calibration serves every D of the material."""
+    grains = {k: v for k, v in mat["grains"].items() if k != "diameter"}
+    return {**mat, "grains": grains}
+
+
+def calibration_for_case(case):
+    """The committed calibration (dem_cases/calibration/*.json) of this case's material
+    (its parameters equal but for the grain diameter), or (None, None)."""
     import json
     mat = {"grains": case["params"]["grains"], "contact": case["params"]["contact"],
            "timestep_fraction": case["params"]["numerics"]["timestep_fraction"]}
     for path in sorted((ROOT / "dem_cases" / "calibration").glob("*.json")):
         cal = json.loads(path.read_text())
-        if cal.get("material_parameters") == mat:
+        if "material_parameters" in cal and _material_key(cal["material_parameters"]) == _material_key(mat):
             return cal, str(path.relative_to(ROOT))
     return None, None
 
@@ -289,7 +302,7 @@ def fit_run(run_dir, z_min=None) -> dict:
         av["windows_used"] = 0
         out["avalanche"] = av
         return out
-    cal, cal_path = load_calibration(case)
+    cal, cal_path = calibration_for_case(case)
     out["layer_rheology"] = layer_rheology(F, p["grains"]["density"], D, L, cal)
     mu0_model = cal["mu0"] if cal else mu0
     mu_w_model = calibrated_mu_w(cal, B / D)[0] if cal and "mu_w" in cal else mu_w
@@ -319,7 +332,9 @@ def fit_run(run_dir, z_min=None) -> dict:
         av.update(chi_fitted=fitted["chi"], closure_fit=fitted)
     else:
         fitted = fit_chi(L, K, Q, B, D, mu_w, mu0, use)
-        av.update(chi=fitted["chi"], mu_w=fitted["mu_w"], closure_fit=fitted, chi_fitted=fitted["chi"],
+        # the curves need values: at a bound, the bound's (and the sources say so)
+        av.update(chi=fitted["chi_optimum"], mu_w=fitted["mu_w_optimum"], closure_fit=fitted,
+                  chi_fitted=fitted["chi"],
                   chi_source="fitted with mu_w to h(x) and the surface angle (no calibration)",
                   mu_w_source="fitted with chi to h(x) and the surface angle (no calibration)")
     m = layer_model(L, K, Q, B, D, av["mu_w"], av["mu0"], av["chi"])

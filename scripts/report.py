@@ -495,10 +495,11 @@ def write_index(out_dir, fit, figs):
             ("chi", f"{av['chi']:.3g} ({av['chi_source']})"),
             ("Q^ (2.35), I_max (3.3)", f"{av['Qhat']:.3f}, {av['I_max']:.3f}"),
             ("chi and mu_w fitted to h(x) and the surface angle, mu0 held (a check, not used)",
-             (lambda c: f"chi = {c['chi']:.3g} +- {c['chi_se']:.2g}, mu_w = {c['mu_w']:.3f} +- {c['mu_w_se']:.3f} "
-                        f"(chi^2/dof {c['chi2_dof']:.2f})" + (f"; AT ITS BOUND: {', '.join(c['at_bound'])}"
-                                                              if c.get("at_bound") else ""))(av["closure_fit"]) if av.get("closure_fit")
-             else f"{av['chi_fitted']:.3g}"),
+             (lambda c: ", ".join(f"{n} = {c[n]:{f}} +- {c[n + '_se']:{f}}" if c[n] is not None
+                                  else f"{n} at the optimiser's bound ({c[n + '_optimum']:.3g}): not determined"
+                                  for n, f in (("chi", ".3g"), ("mu_w", ".3f")))
+                        + f" (chi^2/dof {c['chi2_dof']:.2f})")(av["closure_fit"]) if av.get("closure_fit")
+             else "-"),
             ("NRMS q, k", f"{av['nrms_q']:.3f}, {av['nrms_k']:.3f}"),
             *([("surface angle, model - DEM, per window (deg); k_max model / DEM",
                 ", ".join(f"{x['angle_model_deg'] - x['angle_dem_deg']:+.1f}" for x in av["per_window"])
@@ -522,7 +523,9 @@ def write_index(out_dir, fit, figs):
             se = av.get("chi_predicted_se")
             rows.append(("chi predicted by the calibration vs fitted",
                          f"{av['chi_predicted']:.3g}" + (f" +- {se:.2g}" if se else "") +
-                         f" vs {av['chi_fitted']:.3g} (fitted with mu_w to h and the surface angle); the "
+                         " vs " + (f"{av['chi_fitted']:.3g}" if av.get("chi_fitted") is not None
+                                   else "undetermined (at the optimiser's bound)")
+                         + " (fitted with mu_w to h and the surface angle); the "
                          "model curves use the prediction (no fitted parameter)"))
     else:
         rows.append(("avalanche comparison", html.escape(av.get("status", "not run"))))

@@ -1,0 +1,59 @@
+"""The current code refits committed reference runs from their fields.h5 and reproduces
+their committed fit.json, and the report stage runs on them (no LIGGGHTS needed)."""
+import json
+import math
+import shutil
+from pathlib import Path
+
+import pytest
+
+from scripts import fit, report
+
+ROOT = Path(__file__).resolve().parent.parent
+# two widths, two gaps: the fit's deep-flow, layer and closure code paths
+CASES = ["ref-l30-b5", "ref-l60-b8"]
+# what records where and when the fit ran, not what it found
+NOT_RESULTS = {"fit_harness_version", "run", "fill"}
+
+
+def differences(a, b, path="", rel=1e-8):
+    """Every place where two JSON values differ: numbers beyond ``rel`` (the refit runs the
+    same arithmetic; 1e-8 leaves room for the order of floating-point sums in another
+    numpy build), anything else when not equal."""
+    if isinstance(a, dict) and isinstance(b, dict):
+        out = [f"{path}/{k}: only in one" for k in set(a) ^ set(b)]
+        for k in set(a) & set(b):
+            if k not in NOT_RESULTS:
+                out += differences(a[k], b[k], f"{path}/{k}", rel)
+        return out
+    if isinstance(a, list) and isinstance(b, list):
+        if len(a) != len(b):
+            return [f"{path}: lengths {len(a)} and {len(b)}"]
+        return [d for i, (x, y) in enumerate(zip(a, b)) for d in differences(x, y, f"{path}[{i}]", rel)]
+    if isinstance(a, (int, float)) and isinstance(b, (int, float)) and not isinstance(a, bool):
+        if math.isnan(a) and math.isnan(b):
+            return []
+        return [] if a == b or abs(a - b) <= rel * max(abs(a), abs(b)) else [f"{path}: {a!r} != {b!r}"]
+    return [] if a == b else [f"{path}: {a!r} != {b!r}"]
+
+
+def test_the_comparison_sees_a_change():
+    assert differences({"a": [1.0, {"b": 2.0}]}, {"a": [1.0, {"b": 2.0 * (1 + 1e-7)}]})
+    assert not differences({"a": 1.0, "run": 1}, {"a": 1.0 * (1 + 1e-12), "run": 2})
+
+
+@pytest.mark.parametrize("case", CASES)
+def test_refit_of_committed_fields_reproduces_fit_json(tmp_path, case):
+    src = ROOT / "reference" / case
+    d = tmp_path / case
+    d.mkdir()
+    for f in ("case.json", "fields.h5", "run.json", "fill.json"):
+        shutil.copy(src / f, d / f)
+    fit.main([str(d)])
+    new = json.loads((d / "fit.json").read_text())
+    old = json.loads((src / "fit.json").read_text())
+    diff = differences(new, old)
+    assert not diff, "\n".join(diff[:20])
+    report.report(d)
+    for f in ("index.html", "summary.json", "jmax.png", "local_K.png", "layer_momentum.png"):
+        assert (d / "report" / f).is_file(), f
