@@ -68,7 +68,8 @@ def plateau(run_dir: Path, widths=WIDTHS, quiet=True) -> dict:
 
 def figure(res: dict, path: Path):
     w = np.array([f["width_over_D"] for f in res["fits"]])
-    fig, axes = plt.subplots(1, 3, figsize=(10, 3.2))
+    # constrained layout keeps each panel's label clear of its neighbour's tick labels
+    fig, axes = plt.subplots(1, 3, figsize=(10.5, 3.3), layout="constrained")
     for key, st, lab in (("K", "ko-", "through the origin"), ("K_virtual_origin", "gs--", "virtual origin")):
         axes[0].errorbar(w, [f[key] * 1e3 for f in res["fits"]],
                          yerr=[f[key + "_stderr"] * 1e3 for f in res["fits"]], fmt=st, ms=4, capsize=2,
@@ -78,6 +79,7 @@ def figure(res: dict, path: Path):
     axes[1].plot(w, [f["Q_ratio"] for f in res["fits"]], "ko-", ms=4)
     axes[1].axhline(1, color="0.5", lw=0.8)
     axes[1].set_ylabel("Q (solid flux) / Q (meter)")
+    axes[1].ticklabel_format(axis="y", useOffset=False)
     for i, z in enumerate(res["heights"]):
         axes[2].plot(w, [f["Jmax_over_Q_at"][i] for f in res["fits"]], "o-", ms=4, label=f"Z = {z * 1e3:.0f} mm")
     axes[2].set_ylabel("J_max / Q_row")

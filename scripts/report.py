@@ -45,7 +45,12 @@ def fig_wall_friction(F, fit, out):
             continue
         m = layer_cells(w) & np.isfinite(w["wall_mu"]) & (w["wall_sn"] > 0)
         ax.plot(w["speed"][m] * 1e3, w["wall_mu"][m], ".", ms=3, label=f"layer, window {i}")
-    ax.axhline(wf["assumed"], color="k", ls="--", lw=1, label=f"assumed mu_w = {wf['assumed']:.3f}")
+    ax.axhline(wf["assumed"], color="k", ls="--", lw=1,
+               label=f"sphere-wall contact coefficient = {wf['assumed']:.3f}")
+    mu_model = (fit.get("avalanche") or {}).get("mu_w")
+    if mu_model is not None and abs(mu_model - wf["assumed"]) > 1e-9:
+        ax.axhline(mu_model, color="tab:red", ls=":", lw=1.2,
+                   label=f"mu_w of the layer model = {mu_model:.3f}")
     ax.set_xscale("log")
     ax.set_xlabel("slip speed at the walls (mm/s)")
     ax.set_ylabel(r"mobilised $|\tau_w| / \sigma_n$")
@@ -70,10 +75,14 @@ def fig_layer_momentum(fit, out):
     flux = np.array([p["flux_share"] for p in per])
     res = -np.array([p["residual_share"] for p in per])
     wd = 0.38
-    ax.bar(i - wd / 2, base, wd, color="tab:brown", label="base  -T_b")
-    ax.bar(i - wd / 2, wall, wd, bottom=base, color="tab:blue", label="walls  -F_w")
-    ax.bar(i - wd / 2, flux, wd, bottom=base + wall, color="tab:green", label="d/dx of momentum flux")
-    ax.bar(i - wd / 2, res, wd, bottom=base + wall + flux, color="0.6", label="-residual")
+    # positive shares stack up from zero and negative ones down from it, so that each bar
+    # shows only its own term in its own colour
+    up, down = np.zeros(len(per)), np.zeros(len(per))
+    for v, c, lab in ((base, "tab:brown", "base  -T_b"), (wall, "tab:blue", "walls  -F_w"),
+                      (flux, "tab:green", "d/dx of momentum flux"), (res, "0.6", "-residual")):
+        bottom = np.where(v >= 0, up, down)
+        ax.bar(i - wd / 2, v, wd, bottom=bottom, color=c, label=lab)
+        up, down = up + np.maximum(v, 0), down + np.minimum(v, 0)
     ax.plot(i - wd / 2, [p["tan_alpha"] for p in per], "k_", ms=18, mew=2, label="measured tan(alpha)")
     ax.bar(i + wd / 2, lm["mu0_model"], wd, color="tab:brown", alpha=0.45, hatch="//", label="model: mu0")
     ax.bar(i + wd / 2, [p["wall_share_model"] for p in per], wd, bottom=lm["mu0_model"], color="tab:blue",
