@@ -59,7 +59,7 @@ def bench_model():
 
 
 def _frames(n_grains=21000, n_frames=12, seed=5):
-    from tests.analysis.synthetic import make_frames
+    from analysis.synthetic import make_frames
     rng = np.random.default_rng(seed)
     fr = make_frames(rng, L=0.04, B=0.007, H0=0.16, n_frames=n_frames, Q=1e-12)
     n = min(n_grains, min(len(d) for _, d in fr))
@@ -69,7 +69,7 @@ def _frames(n_grains=21000, n_frames=12, seed=5):
 def bench_readers(quick):
     from analysis import dumps
     from analysis.grid import Accumulator, Grid
-    from tests.analysis.synthetic import write_binary, write_text
+    from analysis.synthetic import write_binary, write_text
     OUT.mkdir(parents=True, exist_ok=True)
     frames = _frames(n_frames=6 if quick else 12)
     nrec = sum(len(d) for _, d in frames)

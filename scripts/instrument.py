@@ -1,5 +1,5 @@
 """The instrument's measured bias: K / K_true and Q / Q_true of synthetic dumps with a known
-flow at every geometry and setting of tests/analysis/test_instrument.py (seed 20261214),
+flow at every geometry and setting of analysis.instrument (seed 20261214),
 and the scatter of K over 16 realisations with DEM-sized noise against the quoted error.
 
     python scripts/instrument.py [--realisations 16]
@@ -7,17 +7,14 @@ and the scatter of K over 16 realisations with DEM-sized noise against the quote
 from __future__ import annotations
 
 import argparse
-import sys
 import tempfile
 from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from model import calibrate  # noqa: E402
-from tests.analysis.synthetic import DEM_NOISE  # noqa: E402
-from tests.analysis.test_instrument import GEOMETRIES, SETTINGS, _geo, measure  # noqa: E402
+from analysis.instrument import SETTINGS, geometries, measure
+from analysis.synthetic import DEM_NOISE
+from model import calibrate
 
 
 def main(argv=None):
@@ -27,14 +24,15 @@ def main(argv=None):
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         print("default settings (Gaussian D/2, cell D):")
+        GEOMETRIES = geometries()
         for i, geo in enumerate(GEOMETRIES):
-            g = _geo(geo)
+            g = geo[1]
             d = tmp / f"g{i}"
             d.mkdir()
             fit, Q = measure(d, np.random.default_rng(20261214), **g)
             print(f"  {geo[0]:16s} K/K_true = {fit['K'] / g['K']:.4f} +- "
                   f"{fit['K_se'] * calibrate.INSTRUMENT_SE_FACTOR / g['K']:.4f}, Q/Q_true = {Q / g['Q']:.4f}")
-        g = _geo(GEOMETRIES[0])
+        g = GEOMETRIES[0][1]
         print(f"settings at the {GEOMETRIES[0][0]} geometry:")
         Ks = []
         for j, (kernel, width, cell) in enumerate(SETTINGS):

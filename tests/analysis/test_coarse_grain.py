@@ -9,7 +9,7 @@ from analysis import coarse_grain as cg
 from analysis.grid import Accumulator, Grid
 from model import calibrate, kinematic
 
-from .synthetic import case_info, make_frames, write_binary, write_text
+from analysis.synthetic import case_info, make_frames, write_binary, write_text
 
 
 @pytest.mark.parametrize("kernel", ["bins", "gaussian"])

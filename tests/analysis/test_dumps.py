@@ -4,7 +4,7 @@ import pytest
 
 from analysis import dumps
 
-from .synthetic import COLUMNS, make_frames, write_binary, write_text
+from analysis.synthetic import COLUMNS, make_frames, write_binary, write_text
 
 
 @pytest.fixture

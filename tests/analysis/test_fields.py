@@ -7,7 +7,7 @@ import pytest
 
 from analysis import fields as fl
 from analysis.grid import Accumulator, Grid
-from tests.analysis.synthetic import sliding_layer, window_grid
+from analysis.synthetic import sliding_layer, window_grid
 
 
 def test_free_surface_of_a_tilted_smooth_interface():

@@ -53,7 +53,7 @@ def test_chute_profiles_one_sign_convention(tmp_path, rng):
     shear. Adding it with the opposite sign (the old error) gives tau lower by
     rho phi s^2 (20 % here), far outside the 3 % allowed for the sampling noise."""
     import json
-    from tests.analysis.synthetic import write_binary
+    from analysis.synthetic import write_binary
     D, rho, Lx, Ly, H = 0.001, 2450.0, 0.016, 0.008, 0.016
     r = D / 2
     v = 4 / 3 * np.pi * r ** 3

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from analysis import rheology
-from tests.analysis.synthetic import write_binary
+from analysis.synthetic import write_binary
 
 D, RHO, LX, LY = 0.001, 2450.0, 0.008, 0.008
 ZBASE, GAP = 0.0015, 0.012

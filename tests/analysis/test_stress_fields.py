@@ -8,7 +8,7 @@ import pytest
 from analysis import coarse_grain as cg
 from dem_cases.case import STRESS_COLUMNS
 
-from .synthetic import COLUMNS, case_info, make_frames, write_binary
+from analysis.synthetic import COLUMNS, case_info, make_frames, write_binary
 
 P0, TAU0, SN0, MUW, S_KIN = 120.0, 15.0, 40.0, 0.3, 0.01   # Pa, Pa, Pa, 1, m/s
 

@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from .synthetic import ImageSumFlow
+from analysis.synthetic import ImageSumFlow
 
 
 def test_image_sum_against_the_cosine_series():

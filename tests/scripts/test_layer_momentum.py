@@ -1,12 +1,12 @@
 """The layer momentum summary of scripts/fit.py on a synthetic descent window with a known
-balance (tests.analysis.synthetic.sliding_layer): the slope split and each closure."""
+balance (analysis.synthetic.sliding_layer): the slope split and each closure."""
 import math
 
 import numpy as np
 import pytest
 
 from scripts.fit import layer_momentum
-from tests.analysis.synthetic import sliding_layer
+from analysis.synthetic import sliding_layer
 
 
 def _window(L, a, h, k, **kw):
