@@ -17,7 +17,7 @@ ANALYSIS_SRC := $(wildcard analysis/*.py)
 RENDER_SRC   := dem_cases/case.py dem_cases/render.py dem_cases/template/in.silo.tmpl
 CALIBRATIONS := $(wildcard dem_cases/calibration/*.json)
 
-.PHONY: help deps liggghts venv demo run render plateau estimate publish refit-reference reference reference-campaign crossings coarse-grain fit report campaign calibrate test test-slurm bench figures clean-case
+.PHONY: help deps liggghts venv demo run render plateau estimate publish refit-reference reference reference-campaign reference-versions crossings coarse-grain fit report campaign calibrate test test-slurm bench figures clean-case
 # The stages' outputs are never deleted as intermediates, yet a missing one is rebuilt: the
 # case's own are named explicitly below (render ... plateau), which keeps them out of make's
 # intermediate class; .PRECIOUS keeps the other cases' (a campaign's) after the build.
@@ -146,6 +146,10 @@ reference: | $(VENV)/.installed
 	@test -n "$(REFERENCE)" || { echo "error: no reference/<case>/fit.json committed yet" >&2; exit 1; }
 	$(PY) scripts/campaign.py $(REFERENCE) -o reports/reference
 	@echo "reference report: reports/reference/index.html"
+
+# which harness version made each committed fields.h5, and what changed between them
+reference-versions: | $(VENV)/.installed
+	$(PY) scripts/reference_versions.py
 
 # ----------------------------------------------------------------- calibration
 # regenerates the committed dem_cases/calibration/glass.json (shear cell, chutes, confined chutes: about 25 min on 2 cores)
