@@ -147,6 +147,10 @@ reference: | $(VENV)/.installed
 	$(PY) scripts/campaign.py $(REFERENCE) -o reports/reference
 	@echo "reference report: reports/reference/index.html"
 
+# docs/results.md from the committed fits (tests/test_docs.py checks it is current)
+results-page: | $(VENV)/.installed
+	$(PY) scripts/results_page.py
+
 # which harness version made each committed fields.h5, and what changed between them
 reference-versions: | $(VENV)/.installed
 	$(PY) scripts/reference_versions.py

@@ -1,0 +1,167 @@
+"""docs/results.md from the committed reference fits (reference/<case>/fit.json): every
+number on the page is written here from JSON, none by hand.
+
+    python scripts/results_page.py            (make results-page)
+    python scripts/results_page.py --check    (exit 1 when docs/results.md is stale)
+
+Sections: the deep flow of every run under both estimators, with the range of its rows in
+virtual-origin heights; the decisive-range run(s); the orifice pair; the layer's closures
+tested for stationarity across the descent windows.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from dem_cases.atomic import atomic_write
+
+ROOT = Path(__file__).resolve().parent.parent
+PAGE = ROOT / "docs" / "results.md"
+
+
+def fits() -> list[dict]:
+    return [json.loads(p.read_text()) for p in sorted(ROOT.glob("reference/*/fit.json"))]
+
+
+def pm(v, se, scale=1.0, f=".3f"):
+    if v is None or se is None:
+        return "-"
+    return f"{v * scale:{f}} ± {se * scale:{f}}"
+
+
+def yes(v):
+    return "-" if v is None else ("yes" if v else "no")
+
+
+def deep_table(fs) -> list[str]:
+    rows = ["| run | L/D | B/D | b/D | rows Z (mm) | Z_max / Z0 | Z_max K / L² | K origin (mm) | "
+            "K virtual origin (mm) | Z0 (mm) | λ origin | λ virtual origin | upper rows: estimators agree | "
+            "offset Z0 explains the difference |",
+            "| --- | " + "--- | " * 13]
+    for f in fs:
+        e = f.get("estimators") or {}
+        up = e.get("upper") or {}
+        D = f["D"]
+        rows.append(
+            f"| {f['case']} | {f['L'] / D:.0f} | {f['B'] / D:.0f} | {f['b'] / D:.0f} | "
+            f"{f['Z_range'][0] * 1e3:.0f}-{f['Z_range'][1] * 1e3:.0f} | {e.get('Z_max_over_Z0', float('nan')):.1f} | "
+            f"{e.get('Zhat_max', float('nan')):.3f} | {pm(f['K'], f['K_stderr'], 1e3)} | "
+            f"{pm(f['K_virtual_origin'], f['K_virtual_origin_stderr'], 1e3)} | {pm(f['Z0'], f['Z0_stderr'], 1e3, '.1f')} | "
+            f"{pm(f['lambda'], f['lambda_stderr'])} | "
+            f"{pm(f['K_virtual_origin'] / f['B'], f['K_virtual_origin_stderr'] / f['B'])} | "
+            f"{yes(up.get('agree'))} | {yes(up.get('offset_explains_difference'))} |")
+    return rows
+
+
+def decisive(fs) -> list[str]:
+    out = []
+    for f in fs:
+        e = f.get("estimators") or {}
+        if not e.get("decisive_range"):
+            continue
+        up, lo = e["upper"], e["lower"]
+        out += [f"### {f['case']}", "",
+                f"Rows from Z = {f['Z_range'][0] * 1e3:.0f} to {f['Z_range'][1] * 1e3:.0f} mm reach "
+                f"{e['Z_max_over_Z0']:.0f} virtual-origin heights (Z0 = {pm(e['Z0'], e['Z0_se'], 1e3, '.1f')} mm) "
+                f"and Z K / L² = {e['Zhat_max']:.2f}.", "",
+                "| rows | Z (mm) | K origin (mm) | K virtual origin (mm) | Z0 (mm) | difference / its s.e. | "
+                "origin / virtual expected from Z0 |", "| --- | --- | --- | --- | --- | --- | --- |"]
+        for name, h in (("lower half", lo), ("upper half", up)):
+            out.append(f"| {name} | {h['Z_range'][0] * 1e3:.0f}-{h['Z_range'][1] * 1e3:.0f} | "
+                       f"{pm(h['K_origin'], h['K_origin_se'], 1e3)} | "
+                       f"{pm(h['K_virtual_origin'], h['K_virtual_origin_se'], 1e3)} | "
+                       f"{pm(h['Z0'], h['Z0_se'], 1e3, '.1f')} | {h['difference'] / h['difference_se']:+.1f} | "
+                       f"{h['origin_over_virtual_expected']:.3f} |")
+        out += ["", f"- The virtual-origin K of the two halves differ by "
+                    f"{pm(e['virtual_origin_halves_differ_by'], e['virtual_origin_halves_differ_se'], 1e3)} mm "
+                    f"(agree within 2 s.e.: {yes(e['virtual_origin_halves_agree'])}); through the origin the halves "
+                    f"differ by {pm(f['halves_differ_by'], f['halves_differ_stderr'], 1e3)} mm.",
+                f"- Over the upper rows the fit through the origin is "
+                f"{up['K_origin'] / up['K_virtual_origin']:.3f} of the virtual-origin K; a line through the "
+                f"origin fitted to Z - Z0 gives {up['origin_over_virtual_expected']:.3f} (the offset "
+                f"Z0 Σ w Z / Σ w Z²), so the offset explains the difference: "
+                f"{yes(up['offset_explains_difference'])}.",
+                f"- chi²/dof over all rows: {f['K_chi2_dof']:.2f} through the origin, "
+                f"{f['K_virtual_origin_chi2_dof']:.2f} with a virtual origin.", ""]
+    return out or ["No committed run reaches Z_max >= 30 Z0 and Z_max K / L² >= 0.1.", ""]
+
+
+def orifice_pairs(fs) -> list[str]:
+    """Runs that differ in b only among L, B, D."""
+    out = []
+    key = lambda f: (round(f["L"], 6), round(f["B"], 6), round(f["D"], 6))
+    groups = {}
+    for f in fs:
+        groups.setdefault(key(f), []).append(f)
+    for g in groups.values():
+        bs = sorted({round(f["b"], 6) for f in g})
+        if len(bs) < 2:
+            continue
+        out += ["| run | b/D | b/L | Q meter (mm²/s) | K origin (mm) | K virtual origin (mm) |",
+                "| --- | --- | --- | --- | --- | --- |"]
+        for f in sorted(g, key=lambda f: f["b"]):
+            out.append(f"| {f['case']} | {f['b'] / f['D']:.0f} | {f['b'] / f['L']:.2f} | {f['Q_meter'] * 1e6:.0f} | "
+                       f"{pm(f['K'], f['K_stderr'], 1e3)} | {pm(f['K_virtual_origin'], f['K_virtual_origin_stderr'], 1e3)} |")
+        out.append("")
+    return out or ["No committed pair of runs differs in the orifice only.", ""]
+
+
+def layer_table(fs) -> list[str]:
+    rows = ["| run | windows | drawdown (L) | verdict from window | never settle | prediction matches | "
+            "closure departing most |", "| --- | --- | --- | --- | --- | --- | --- |"]
+    for f in fs:
+        ws = f.get("window_stationarity")
+        if not ws:
+            continue
+        av = f.get("avalanche") or {}
+        lm = f.get("layer_momentum") or {}
+        dd = ws["drawdown_L"]
+        verdict = lm.get("closure_verdict")
+        rows.append(f"| {f['case']} | {len(dd)} | {dd[0]:.2f}-{dd[-1]:.2f} | "
+                    f"{'-' if ws['verdict_from'] is None else ws['verdict_from']} | "
+                    f"{', '.join(ws['never_settle']) or '-'} | {yes(av.get('prediction_matches'))} | "
+                    f"{verdict if verdict else 'no verdict (not stationary)'} |")
+    return rows
+
+
+def page() -> str:
+    fs = fits()
+    lines = ["# Results of the reference campaign", "",
+             "Generated by `python scripts/results_page.py` from `reference/*/fit.json`; "
+             "`tests/test_docs.py` fails when this page and the JSON disagree.", "",
+             "## The deep flow under both estimators", "",
+             "K from J_max(Z) through (4.5), fitted through the origin (as in the paper) and with a "
+             "virtual origin Z0 (Z - Z0 in place of Z). The two agree only where the rows reach far "
+             "above Z0; the columns say how far each run's rows reach, and whether the difference "
+             "between the estimators over the upper half of the rows is the one the offset Z0 predicts.",
+             "", *deep_table(fs), "",
+             "## The decisive range", "", *decisive(fs),
+             "## K against the discharge (orifice pairs)", "", *orifice_pairs(fs),
+             "## The layer's closures across the descent windows", "",
+             "Each closure (basal friction, the walls' share and mobilised friction, the momentum-flux "
+             "share), the layer depth, k_max and the surface angle is tested for a trend against the "
+             "drawdown (`analysis.stationarity`); the verdicts use the windows from which all of them "
+             "have settled, and none when some never settles within the drawdown reached.", "",
+             *layer_table(fs), ""]
+    return "\n".join(lines)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--check", action="store_true", help="exit 1 when docs/results.md is stale")
+    a = ap.parse_args(argv)
+    text = page()
+    if a.check:
+        if not PAGE.is_file() or PAGE.read_text() != text:
+            sys.exit(f"error: {PAGE} differs from the committed fits: run `make results-page`")
+        print(f"{PAGE} is current")
+        return
+    PAGE.parent.mkdir(exist_ok=True)
+    atomic_write(PAGE, text)
+    print(f"wrote {PAGE}")
+
+
+if __name__ == "__main__":
+    main()
