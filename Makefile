@@ -17,7 +17,7 @@ ANALYSIS_SRC := $(wildcard analysis/*.py)
 RENDER_SRC   := dem_cases/case.py dem_cases/render.py dem_cases/template/in.silo.tmpl
 CALIBRATIONS := $(wildcard dem_cases/calibration/*.json)
 
-.PHONY: help deps liggghts venv demo run render plateau estimate publish refit-reference reference reference-campaign reference-versions crossings coarse-grain fit report campaign calibrate test test-slurm bench figures clean-case
+.PHONY: help deps liggghts venv demo run render plateau estimate publish refit-reference reference reference-campaign reference-versions results-page crossings coarse-grain fit report campaign calibrate test test-slurm bench figures clean-case
 # The stages' outputs are never deleted as intermediates, yet a missing one is rebuilt: the
 # case's own are named explicitly below (render ... plateau), which keeps them out of make's
 # intermediate class; .PRECIOUS keeps the other cases' (a campaign's) after the build.
