@@ -61,7 +61,8 @@ def test_planned_deep_rows_match_the_measured_ones(case):
 def test_per_window_prediction_is_that_of_the_fields(case):
     """avalanche.per_window pairs each descent window of fields.h5 (by its height H) with
     the model: its DEM surface angle is the window's own alpha, its DEM k_max the peak of
-    the window's k(x), and prediction_matches is the 1.5 deg / 25 % test on the means."""
+    the window's k(x), and prediction_matches is the 1.5 deg / 25 % test on the means of
+    the stationary windows (None when there are none)."""
     import math
     import numpy as np
     from scripts.silo_io import load_fields, windows
@@ -78,4 +79,7 @@ def test_per_window_prediction_is_that_of_the_fields(case):
         assert x["k_max_model"] > 0 and 0 < x["angle_model_deg"] < 90
     dang = np.mean([x["angle_model_deg"] - x["angle_dem_deg"] for x in per])
     kr = np.mean([x["k_max_model"] / x["k_max_dem"] for x in per])
-    assert fit["avalanche"]["prediction_matches"] == bool(abs(dang) <= 1.5 and abs(kr - 1) <= 0.25)
+    # over stationary windows only: no verdict (None) when some closure never settles
+    want = (None if fit["window_stationarity"]["verdict_from"] is None
+            else bool(abs(dang) <= 1.5 and abs(kr - 1) <= 0.25))
+    assert fit["avalanche"]["prediction_matches"] == want
