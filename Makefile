@@ -17,7 +17,7 @@ ANALYSIS_SRC := $(wildcard analysis/*.py)
 RENDER_SRC   := dem_cases/case.py dem_cases/render.py dem_cases/template/in.silo.tmpl
 CALIBRATIONS := $(wildcard dem_cases/calibration/*.json)
 
-.PHONY: help deps liggghts venv demo run render plateau estimate publish refit-reference reference reference-campaign reference-versions results-page crossings coarse-grain fit report campaign calibrate test test-slurm bench figures clean-case
+.PHONY: help deps liggghts venv demo run render plateau estimate publish refit-reference reference reference-campaign reference-versions results-page decomposition crossings coarse-grain fit report campaign calibrate test test-slurm bench figures clean-case
 # The stages' outputs are never deleted as intermediates, yet a missing one is rebuilt: the
 # case's own are named explicitly below (render ... plateau), which keeps them out of make's
 # intermediate class; .PRECIOUS keeps the other cases' (a campaign's) after the build.
@@ -34,6 +34,7 @@ help:  ## list the targets
 	@echo "make plateau CASE=name    K, Q and J_max at kernel widths D/4, D/2, D (into the report)"
 	@echo "make campaign             every campaign case and reports/campaign/ (or make -j2 campaign NP=1)"
 	@echo "make crossings CASE=name  the discharge from grains crossing planes, against the meter and the rows"
+	@echo "make decomposition CASE=name  load balance of X slabs and X x Z grids on a run's dumps (P up to 1024)"
 	@echo "make publish CASE=name    copy a finished run's compact outputs to reference/<case>"
 	@echo "make refit-reference      redo every published case's fit and report from its fields.h5"
 	@echo "make reference            the reference campaign report from reference/ alone"
@@ -94,6 +95,9 @@ $(RUNS)/%/report/index.html: $(RUNS)/%/fit.json scripts/report.py scripts/silo_i
 
 crossings: | $(VENV)/.installed  ## the discharge counted from grains crossing planes (needs the dumps)
 	$(PY) scripts/crossings.py $(RUNS)/$(CASE)
+
+decomposition: | $(VENV)/.installed  ## the load balance of processor grids on a run's dumps
+	$(PY) scripts/decomposition.py $(RUNS)/$(CASE)
 
 estimate: | $(VENV)/.installed
 	@$(VENV)/bin/silo-estimate dem_cases/cases/$(CASE).toml --np $(NP)

@@ -484,6 +484,34 @@ def cost_line(name: str, derived: dict, np_: int) -> str:
             f"{_size(c['dump_bytes'])}")
 
 
+def parallel_line(case, np_: int) -> str:
+    """The expected efficiency at np_ ranks from the committed decomposition measurement
+    (analysis.decomposition), for the decks' X slabs and for an X x Z grid; the line above
+    assumes EFFICIENCY_MANY_RANKS."""
+    from pathlib import Path
+
+    from analysis import decomposition as dc
+    meas = dc.measured(Path(__file__).resolve().parent.parent)
+    if meas is None:
+        return (f"[estimate] {case.name}: no committed decomposition measurement "
+                "(scripts/decomposition.py on a run's dumps): the efficiency above is assumed")
+    p, d = case.params, case.derived
+    g, D = p["geometry"], p["grains"]["diameter"]
+    span = g["width"] * (2 if g["orifice"] == "bottom" else 1)
+    h_mean = 0.5 * (g["fill_height"] + d["H_end_estimate"]) + g["orifice_height"]
+    est = dc.parallel_estimate(meas, np_, span, h_mean, D, d["grain_count_estimate"], 1.5 * D)
+    parts = []
+    for lay, name in (("x-slabs", "X slabs (the decks' layout)"), ("grid", "X x Z grid")):
+        e = est[lay]
+        wall = d["particle_steps_estimate"] / (THROUGHPUT_PER_RANK * np_ * e["efficiency"])
+        h, m = divmod(int(wall // 60), 60)
+        parts.append(f"{name}: efficiency {e['efficiency']:.2f} (imbalance {e['imbalance']:.2f}, "
+                     f"{e['ghosts_per_grain']:.2f} ghosts per grain), {h:d} h {m:02d} min")
+    return (f"[estimate] {case.name} on {np_} ranks, from the load balance measured on "
+            f"{meas['case']}: " + "; ".join(parts) + ". Not measured: communication between "
+            "nodes (the ghost cost is calibrated on one node's two-rank speed-up)")
+
+
 def _size(n: float) -> str:
     for unit in ("B", "kB", "MB", "GB", "TB"):
         if n < 1000 or unit == "TB":
@@ -506,6 +534,8 @@ def main(argv=None):
         except CaseError as exc:
             sys.exit(f"error: {exc}")
         print(cost_line(case.name, case.derived, a.np))
+        if a.np > 2:
+            print(parallel_line(case, a.np))
         warning = deep_rows_warning(case.derived)
         if warning:
             print(f"[estimate] {case.name}: {warning}")

@@ -20,7 +20,8 @@ from scripts.silo_io import ROOT, command_line, load_fields
 
 FILES = ("case.json", "fields.h5", "fit.json", "run.json", "fill.json", "outflow.txt")
 OPTIONAL = ("plateau.json", "plateau.png",   # the kernel-width plateau, when made
-            "crossings.json", "crossings.png")   # the instrument-free discharge, when made
+            "crossings.json", "crossings.png",   # the instrument-free discharge, when made
+            "decomposition.json", "decomposition.png")   # the load balance of processor grids
 
 
 def publish(run_dir, ref_root=ROOT / "reference") -> Path:
