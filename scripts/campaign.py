@@ -494,11 +494,26 @@ def main(argv=None):
         figs.append(("lambda_vs_LD.png", "lambda = K/B of each run against the silo width in grain "
                      "diameters, with the paper's value (measured at L/D = 79-120)."))
     # figure 10: collapse with H^
-    fig, axes = plt.subplots(1, 2, figsize=(8, 3.4))
+    fig, grid = plt.subplots(2, 2, figsize=(8, 6.4), layout="constrained")
+    axes = grid[0]
     for f in fits:
         Hh = np.array(f["Z_data"]) * f["B"] / f["L"] ** 2
         axes[0].plot(Hh, f["Jmax_data"], "o", ms=2.5, label=f["case"])
         axes[1].plot(Hh, f["Xmax_data"], "o", ms=2.5)
+        # against each run's own Z^ = (Z - Z0) K / L^2 (virtual origin): H^ assumes K = lambda B
+        # for every run, so runs of other K / B (other B/D) form strands above
+        zh = (np.array(f["Z_data"]) - f["Z0"]) * f["K_virtual_origin"] / f["L"] ** 2
+        grid[1][0].plot(zh, f["Jmax_data"], "o", ms=2.5)
+        grid[1][1].plot(zh, f["Xmax_data"], "o", ms=2.5)
+    zz = np.linspace(1e-3, 0.35, 200)
+    jz, xz = kinematic.max_current(zz)
+    for ax, v in ((grid[1][0], jz), (grid[1][1], xz)):
+        ax.plot(zz, v, "k-", lw=1, label="theory (4.5)")
+        ax.set_xlabel(r"each run's $\hat Z = (Z - Z_0) K / L^2$ (virtual origin)")
+    grid[1][0].set_ylabel(r"$J_{max}/Q$")
+    grid[1][1].set_ylabel(r"$X_{max}/L$")
+    grid[1][0].legend(fontsize=6)
+    grid[1][0].set_title("The same rows, each at its own K and Z0")
     hh = np.linspace(1e-3, max(np.max(np.array(f["Z_data"]) * f["B"] / f["L"] ** 2) for f in fits) * 1.05, 200)
     for lm, st, lab in ((lam, "b-", f"theory, lambda = {lam:.3f}"), (PAPER_LAMBDA, "b--", "theory, lambda = 0.26")):
         j, x = kinematic.max_current(lm * hh)
@@ -513,7 +528,10 @@ def main(argv=None):
     axes[0].legend(fontsize=6)
     save_figure(fig, tmp / "collapse.png")
     figs.append(("collapse.png", "J_max/Q and X_max/L of all runs against H^ = H B / L^2, over the "
-                 "theory with the fitted lambda and with the paper's 0.26 (paper figure 10)."))
+                 "theory with the fitted lambda and with the paper's 0.26 (paper figure 10); below, "
+                 "the same rows against each run's own Z^ = (Z - Z0) K / L^2. The strands of the top "
+                 "row are runs of different K / B: H^ assumes K = lambda B with one lambda, which the "
+                 "K-B-D fits reject; each run's rows lie on (4.5) at its own K and Z0."))
     # Beverloo-type law over the side-orifice runs
     side = [f for f in fits if f["geometry"] == "side"]
     bvals = np.array([f["b"] for f in side])
