@@ -28,10 +28,12 @@ from scipy.optimize import curve_fit  # noqa: E402
 from scripts import ladder  # noqa: E402
 from scripts.silo_io import atomic_json, command_line, load_fit, replace_dir, save_figure  # noqa: E402
 
+from dem_cases.case import SCHEMA  # noqa: E402
 from model import kinematic  # noqa: E402
 from model.scales import G  # noqa: E402
 
 PAPER_LAMBDA = 0.26   # section 4.1, figure 9
+DEFAULT_SIDE_WALL = SCHEMA["contact"]["side_wall_friction"][1]   # the cases' default
 # Table 1 of the reference paper: run, B (mm), D (mm), b (mm), mdot (g/s), Q (mm^2/s), Q^, I_max
 PAPER_TABLE1 = [
     (1, 3.5, 0.5, 11, 4.7, 780, 0.44, 0.23), (2, 3.5, 0.5, 8, 3.1, 460, 0.26, 0.20),
@@ -78,7 +80,7 @@ def verdicts(run_dirs, fits, tmp):
 
     # 1. size ladder: one B/D, default side walls, two widths or more
     groups = {}
-    for i in np.flatnonzero(usable & (swf == 0.5)):
+    for i in np.flatnonzero(usable & (swf == DEFAULT_SIDE_WALL)):
         groups.setdefault(round(BD[i], 2), []).append(i)
     ladder_sel = max(groups.values(), key=lambda g: len(set(np.round(LD[g])))) if groups else []
     if len(set(np.round(LD[ladder_sel]))) >= 2:
@@ -174,7 +176,7 @@ def verdicts(run_dirs, fits, tmp):
     # beside it (at one grain size a gap series: K = lambda B against K = kappa D, i.e. K
     # growing with B or not)
     groups = {}
-    for i in np.flatnonzero(usable & (swf == 0.5)):
+    for i in np.flatnonzero(usable & (swf == DEFAULT_SIDE_WALL)):
         groups.setdefault(round(LD[i]), []).append(i)
     series = {ld: np.array(sorted(g, key=lambda i: (B[i], D[i])))
               for ld, g in sorted(groups.items()) if len(set(np.round(BD[g], 2))) >= 2}
@@ -384,20 +386,23 @@ def layer_closures(fits, tmp):
                     + "".join(f"<td>{m[k]['mean']:.3f} &plusmn; {m[k]['se']:.3f}</td>" for k, _ in cols)
                     + f"<td>{lm['mu0_model']:.3f}</td><td>{lm['mu_w_model']:.3f}</td></tr>")
     head = "".join(f"<th>{html.escape(h)}</th>" for h in ("run", "L/D", "B/D", *[c for _, c in cols], "model mu0", "model mu_w"))
-    fig, ax = plt.subplots(figsize=(5.6, 3.8))
-    LD = np.array([f["L"] / f["D"] for f in sel])
-    for k, lab, c, dx in (("mu_base", "basal friction (model mu0 dashed)", "tab:brown", 0),
-                          ("wall_mu_mobilised", "wall friction along the slope (model mu_w dashed)", "tab:blue", 0.4),
-                          ("wall_normal_ratio", "wall normal stress / overburden (model 1)", "tab:purple", 0.8),
-                          ("residual_over_G", "momentum residual / gravity (0 if closed)", "0.4", 1.2)):
+    fig, ax = plt.subplots(figsize=(7.5, 4.0), layout="constrained")
+    # one column per run (sorted by L/D, then B/D), so that runs at one L/D stay apart; each
+    # run's own model values as short dashes beside its points (materials may differ)
+    order = sorted(range(len(sel)), key=lambda i: (sel[i]["L"] / sel[i]["D"], sel[i]["B"] / sel[i]["D"]))
+    sel = [sel[i] for i in order]
+    i = np.arange(len(sel))
+    for k, lab, c, dx, model in (("mu_base", "basal friction (its model mu0: dash)", "tab:brown", -0.24, "mu0_model"),
+                                 ("wall_mu_mobilised", "wall friction along the slope (its model mu_w: dash)", "tab:blue", -0.08, "mu_w_model"),
+                                 ("wall_normal_ratio", "wall normal stress / overburden (model 1)", "tab:purple", 0.08, None),
+                                 ("residual_over_G", "momentum residual / gravity (0 if closed)", "0.4", 0.24, None)):
         v = np.array([f["layer_momentum"]["mean"][k]["mean"] for f in sel])
         e = np.array([f["layer_momentum"]["mean"][k]["se"] for f in sel])
-        ax.errorbar(LD + dx, v, yerr=np.nan_to_num(e), fmt="o", color=c, ms=4, capsize=2, label=lab)
-    ax.axhline(np.mean([f["layer_momentum"]["mu0_model"] for f in sel]), color="tab:brown", ls="--", lw=0.8)
-    ax.axhline(np.mean([f["layer_momentum"]["mu_w_model"] for f in sel]), color="tab:blue", ls="--", lw=0.8)
-    ax.axhline(1.0, color="tab:purple", ls="--", lw=0.8)
-    ax.axhline(0.0, color="0.4", ls=":", lw=0.8)
-    ax.set_xlabel("L / D")
+        ax.errorbar(i + dx, v, yerr=np.nan_to_num(e), fmt="o", color=c, ms=4, capsize=2, label=lab)
+        ref = [f["layer_momentum"][model] for f in sel] if model else [1.0 if k == "wall_normal_ratio" else 0.0] * len(sel)
+        ax.hlines(ref, i + dx - 0.07, i + dx + 0.07, color=c, lw=1.5)
+    ax.set_xticks(i, [f"{f['case']}\nL/D {f['L'] / f['D']:.0f}, B/D {f['B'] / f['D']:.0f}" for f in sel],
+                  rotation=60, fontsize=6, ha="right")
     ax.set_ylabel("measured in the layer")
     ax.set_title("Closures of the layer model, measured")
     ax.legend(fontsize=6)
@@ -460,11 +465,18 @@ def main(argv=None):
     axes[0].set_ylabel("kinematic constant K (mm)")
     axes[0].set_title("K against B (fig. 9)")
     axes[0].legend(fontsize=7)
+    # pairs at one B joined only within one width in grains (L/D) and with the default side
+    # walls (a frictionless-wall control is another experiment)
+    swf = np.array([json.loads((Path(r) / "case.json").read_text())["params"]["contact"]["side_wall_friction"]
+                    if (Path(r) / "case.json").is_file() else np.nan for r in a.runs])
+    LDr = np.round(np.array([f["L"] / f["D"] for f in fits]))
     for Bv in np.unique(B):
-        sel = B == Bv
-        if len(np.unique(D[sel])) > 1:
-            axes[1].errorbar(D[sel] * 1e3, K[sel] * 1e3, yerr=Kse[sel] * 1e3, fmt="o-", ms=4,
-                             label=f"B = {Bv * 1e3:.1f} mm")
+        for ld in np.unique(LDr):
+            sel = (B == Bv) & (LDr == ld) & (swf == DEFAULT_SIDE_WALL)
+            if len(np.unique(D[sel])) > 1:
+                o = np.argsort(D[sel])
+                axes[1].errorbar(D[sel][o] * 1e3, K[sel][o] * 1e3, yerr=Kse[sel][o] * 1e3, fmt="o-", ms=4,
+                                 label=f"B = {Bv * 1e3:.1f} mm, L/D = {ld:.0f}")
     axes[1].set_xlabel("grain diameter D (mm)")
     axes[1].set_ylabel("K (mm)")
     axes[1].set_title("K against D at fixed B")
@@ -479,17 +491,24 @@ def main(argv=None):
     # finite size: lambda = K/B against the silo's width in grains
     LD = np.array([f["L"] / f["D"] for f in fits])
     if len(np.unique(np.round(LD))) >= 2:
-        fig, ax = plt.subplots(figsize=(4.4, 3.4))
-        ax.errorbar(LD, K / B, yerr=Kse / B, fmt="ko", ms=4, capsize=2, label="DEM, K through the origin")
+        fig, ax = plt.subplots(figsize=(5.4, 3.8), layout="constrained")
         Kv = np.array([f.get("K_virtual_origin", np.nan) for f in fits])
         Kvs = np.array([f.get("K_virtual_origin_stderr", np.nan) for f in fits])
-        if np.isfinite(Kv).any():
-            ax.errorbar(LD + 0.6, Kv / B, yerr=Kvs / B, fmt="gs", ms=4, capsize=2, label="DEM, virtual origin")
+        BDr = np.round(np.array([f["B"] / f["D"] for f in fits]), 1)
+        # one colour per gap B/D; filled circles through the origin, open squares with a
+        # virtual origin
+        for bd, c in zip(sorted(set(BDr)), itertools.cycle(plt.rcParams["axes.prop_cycle"].by_key()["color"])):
+            m = BDr == bd
+            ax.errorbar(LD[m], (K / B)[m], yerr=(Kse / B)[m], fmt="o", color=c, ms=4, capsize=2,
+                        label=f"B/D = {bd:g}, through the origin")
+            if np.isfinite(Kv[m]).any():
+                ax.errorbar(LD[m] + 0.8, (Kv / B)[m], yerr=(Kvs / B)[m], fmt="s", color=c, mfc="none",
+                            ms=4, capsize=2, label=f"B/D = {bd:g}, virtual origin")
         ax.axhline(PAPER_LAMBDA, color="b", ls="--", lw=0.8, label="paper, 0.26 (L/D = 79-120)")
         ax.set_xlabel("L / D")
         ax.set_ylabel(r"$\lambda = K/B$")
         ax.set_title("Size ladder")
-        ax.legend(fontsize=7)
+        ax.legend(fontsize=6, ncol=2)
         save_figure(fig, tmp / "lambda_vs_LD.png")
         figs.append(("lambda_vs_LD.png", "lambda = K/B of each run against the silo width in grain "
                      "diameters, with the paper's value (measured at L/D = 79-120)."))
