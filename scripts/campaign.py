@@ -29,22 +29,14 @@ from scripts import ladder  # noqa: E402
 from scripts.silo_io import atomic_json, command_line, load_fit, replace_dir, save_figure  # noqa: E402
 
 from dem_cases.case import SCHEMA  # noqa: E402
+from dem_cases.paper import table1  # noqa: E402
 from model import kinematic  # noqa: E402
 from model.scales import G  # noqa: E402
 
 PAPER_LAMBDA = 0.26   # section 4.1, figure 9
 DEFAULT_SIDE_WALL = SCHEMA["contact"]["side_wall_friction"][1]   # the cases' default
 # Table 1 of the reference paper: run, B (mm), D (mm), b (mm), mdot (g/s), Q (mm^2/s), Q^, I_max
-PAPER_TABLE1 = [
-    (1, 3.5, 0.5, 11, 4.7, 780, 0.44, 0.23), (2, 3.5, 0.5, 8, 3.1, 460, 0.26, 0.20),
-    (3, 3.5, 0.5, 9, 3.8, 680, 0.38, 0.22), (4, 5, 0.5, 7, 3.7, 395, 0.23, 0.15),
-    (5, 5, 0.5, 9, 6.0, 660, 0.39, 0.17), (6, 5, 0.5, 11, 8.2, 900, 0.52, 0.18),
-    (7, 7, 0.5, 8, 8.3, 720, 0.44, 0.14), (8, 7, 0.5, 10, 11.6, 1000, 0.61, 0.15),
-    (9, 7, 0.5, 6, 5.1, 420, 0.26, 0.12), (10, 5, 0.76, 7, 3.0, 300, 0.13, 0.15),
-    (11, 5, 0.76, 11, 6.7, 840, 0.36, 0.20), (12, 5, 0.76, 9, 4.8, 600, 0.26, 0.19),
-    (13, 7, 0.76, 6, 3.9, 360, 0.16, 0.13), (14, 7, 0.76, 8, 5.5, 480, 0.21, 0.14),
-    (15, 7, 0.76, 10, 8.9, 840, 0.37, 0.16),
-]
+PAPER_TABLE1 = [tuple(r.values()) for r in table1()]
 
 
 # ------------------------------------------------------------------ verdicts

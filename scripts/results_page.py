@@ -6,7 +6,9 @@ number on the page is written here from JSON, none by hand.
 
 Sections: the deep flow of every run under both estimators, with the range of its rows in
 virtual-origin heights; the decisive-range run(s); the orifice pair; the layer's closures
-tested for stationarity across the descent windows.
+tested for stationarity across the descent windows; a Table 1 analogue (Q^, I_max, the
+metered discharge against the paper's Beverloo fit, the camera's discharge against the gap
+average and the meter).
 """
 from __future__ import annotations
 
@@ -14,6 +16,8 @@ import argparse
 import json
 import sys
 from pathlib import Path
+
+import numpy as np
 
 from dem_cases.atomic import atomic_write
 
@@ -126,6 +130,71 @@ def layer_table(fs) -> list[str]:
     return rows
 
 
+def paper_beverloo() -> dict:
+    """The paper's Table 1 discharges fitted as Q = C g^1/2 (b - k D)^3/2 (least squares),
+    and each paper run's camera discharge over the scale's, Q / (mdot / (c0 rho_s B)) with
+    the paper's c0 = 0.6 and rho_s = 2450 kg/m^3."""
+    from scipy.optimize import curve_fit
+
+    from dem_cases.paper import table1
+    from model.scales import G
+    t = table1()
+    b = np.array([r["b_mm"] for r in t]) * 1e-3
+    D = np.array([r["D_mm"] for r in t]) * 1e-3
+    Q = np.array([r["Q_mm2_s"] for r in t]) * 1e-6
+    f = lambda X, C, k: C * np.sqrt(G) * np.clip(X[0] - k * X[1], 0, None) ** 1.5
+    (C, k), cov = curve_fit(f, (b, D), Q, p0=(0.3, 1.5))
+    cam = [r["Q_mm2_s"] * 1e-6 / (r["mdot_g_s"] * 1e-3 / (0.6 * 2450 * r["B_mm"] * 1e-3)) for r in t]
+    return {"C": float(C), "k": float(k), "C_se": float(np.sqrt(cov[0, 0])), "k_se": float(np.sqrt(cov[1, 1])),
+            "f": f, "camera_over_scale": (float(np.min(cam)), float(np.max(cam)))}
+
+
+def front_over_gap(case) -> tuple[float, float] | None:
+    """The camera's discharge (the front layer's vertical velocity, integrated across the
+    width) over the gap average's, on the run's fitted rows: mean and its standard error
+    over the rows."""
+    import h5py
+    h5 = ROOT / "reference" / case / "fields.h5"
+    fit = json.loads((ROOT / "reference" / case / "fit.json").read_text())
+    with h5py.File(h5, "r") as F:
+        if "deep/front/W" not in F:
+            return None
+        Z, X = F["deep/Z"][()], F["deep/Xhalf"][()]
+        rows = np.searchsorted(Z, fit["Z_data"])
+        n = len(X)
+        Wf, Wg = F["deep/front/W"][()][rows][:, :n], F["deep/W"][()][rows][:, :n]
+    ok = np.isfinite(Wf).all(axis=1) & np.isfinite(Wg).all(axis=1)
+    if ok.sum() < 2:
+        return None
+    r = np.trapezoid(Wf[ok], X, axis=1) / np.trapezoid(Wg[ok], X, axis=1)
+    return float(r.mean()), float(r.std(ddof=1) / np.sqrt(r.size))
+
+
+def table1_analogue(fs) -> list[str]:
+    pb = paper_beverloo()
+    lo, hi = pb["camera_over_scale"]
+    rows = [f"The paper's Table 1 (`dem_cases/paper/table1.csv`) fitted as Q = C g^1/2 (b - k D)^3/2 gives "
+            f"C = {pb['C']:.3f} ± {pb['C_se']:.3f} and k = {pb['k']:.2f} ± {pb['k_se']:.2f}. Its camera "
+            f"discharge Q was {lo:.2f}-{hi:.2f} of the scale's mdot / (c0 rho_s B) (c0 = 0.6). Q^ and I_max are "
+            "the paper's (2.35) and (3.3) with each run's calibrated mu0, chi and mu_w.", "",
+            "| run | B/D | b/D | Q^ | I_max | Q meter / paper's Beverloo fit | camera / gap average | "
+            "camera / meter |", "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+    for f in fs:
+        av = f.get("avalanche") or {}
+        qb = float(pb["f"]((f["b"], f["D"]), pb["C"], pb["k"]))
+        fg = front_over_gap(f["case"])
+        cam = "-" if fg is None else f"{fg[0]:.3f} ± {fg[1]:.3f}"
+        # the camera analogue of the paper's Q / (mdot / (c0 rho_s B)): the front layer's
+        # velocity discharge over the metered one
+        cam_m = "-" if fg is None else f"{fg[0] * f['Q_velocities'] / f['Q_meter']:.3f}"
+        qh = av.get("Qhat")
+        im = av.get("I_max")
+        rows.append(f"| {f['case']} | {f['B'] / f['D']:.0f} | {f['b'] / f['D']:.0f} | "
+                    f"{'-' if qh is None else f'{qh:.2f}'} | {'-' if im is None else f'{im:.3f}'} | "
+                    f"{f['Q_meter'] / qb:.2f} | {cam} | {cam_m} |")
+    return rows
+
+
 def page() -> str:
     fs = fits()
     lines = ["# Results of the reference campaign", "",
@@ -144,7 +213,8 @@ def page() -> str:
              "share), the layer depth, k_max and the surface angle is tested for a trend against the "
              "drawdown (`analysis.stationarity`); the verdicts use the windows from which all of them "
              "have settled, and none when some never settles within the drawdown reached.", "",
-             *layer_table(fs), ""]
+             *layer_table(fs), "",
+             "## Table 1 side by side", "", *table1_analogue(fs), ""]
     return "\n".join(lines)
 
 
