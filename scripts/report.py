@@ -457,6 +457,45 @@ def _wall_row(wf):
     return "; ".join(parts) + f"; assumed {wf['assumed']:.3f}"
 
 
+def verdict_lines(fit) -> list[str]:
+    """The run's verdicts in a few plain sentences, for the top of its page."""
+    e = fit.get("estimators") or {}
+    up = e.get("upper") or {}
+    mm = lambda v, se: f"{v * 1e3:.2f} ± {se * 1e3:.2f} mm"
+    out = []
+    reach = (f"The rows reach Z = {e['Z_max'] * 1e3:.0f} mm, {e['Z_max_over_Z0']:.0f} virtual-origin heights "
+             f"(Z0 = {e['Z0'] * 1e3:.1f} mm) and Z K / L² = {e['Zhat_max']:.2f}: "
+             + ("far enough for the estimator not to decide K." if e.get("decisive_range") else
+                "not far enough above Z0 for the fit through the origin to be free of the offset.")) if e else ""
+    out.append(f"Deep flow: K = {mm(fit['K'], fit['K_stderr'])} through the origin, "
+               f"{mm(fit['K_virtual_origin'], fit['K_virtual_origin_stderr'])} with a virtual origin. " + reach)
+    if up:
+        out.append("Over the upper rows the two estimators " + ("agree" if up["agree"] else "differ")
+                   + f" ({up['difference'] / up['difference_se']:+.1f} standard errors); the offset Z0 "
+                   + ("explains" if up["offset_explains_difference"] else "does not explain") + " the difference.")
+    if "virtual_origin_halves_agree" in e:
+        out.append("One K with a virtual origin describes the lower and upper rows: "
+                   + ("yes." if e["virtual_origin_halves_agree"] else "no.")
+                   + " Through the origin: " + ("yes." if fit["halves_agree"] else "no."))
+    av = fit.get("avalanche") or {}
+    ws = fit.get("window_stationarity")
+    lm = fit.get("layer_momentum") or {}
+    if ws:
+        if ws["verdict_from"] is None:
+            out.append(f"Layer: no verdict. Within the drawdown reached ({ws['drawdown_L'][0]:.2f}-"
+                       f"{ws['drawdown_L'][-1]:.2f} L) these still trend with the drawdown: "
+                       f"{', '.join(ws['never_settle'])}; no closure is called failed.")
+        else:
+            pm = av.get("prediction_matches")
+            out.append(f"Layer (stationary windows from {ws['drawdown_L'][ws['verdict_from']]:.2f} L): the "
+                       "no-tuning prediction " + ("matches" if pm else "does not match")
+                       + " (surface angle within 1.5 deg and k_max within 25 %)"
+                       + (f"; the closure departing most is the {lm['closure_verdict']} term." if lm.get("closure_verdict") else "."))
+    elif av.get("status") and av.get("status") != "ok":
+        out.append(f"Layer: {av['status']}.")
+    return out
+
+
 def write_index(out_dir, fit, figs):
     av = fit.get("avalanche", {})
     rows = [
@@ -549,8 +588,12 @@ figure{{margin:1.5em 0}} img{{max-width:100%}} figcaption{{color:#333;font-size:
 <h1>Case {html.escape(fit['case'])}: kinematic-dynamic model against DEM</h1>
 <p>L = {fit['L'] * 1e3:.1f} mm, B = {fit['B'] * 1e3:.1f} mm, D = {fit['D'] * 1e3:.2f} mm,
 orifice b = {fit['b'] * 1e3:.1f} mm ({fit['geometry']}). Numbers also in <a href="summary.json">summary.json</a>.</p>
-<table>{table}</table>
+<h2>Verdicts</h2>
+{"".join(f"<p>{html.escape(v)}</p>" for v in verdict_lines(fit))}
+<h2>Figures</h2>
 {body}
+<h2>All numbers</h2>
+<table>{table}</table>
 </body></html>
 """
     atomic_write(out_dir / "index.html", page)
