@@ -315,16 +315,19 @@ def test_case_json_is_validated(tmp_path):
         cg.load_case_info(f)
 
 
-def test_unreadable_outputs_give_a_message_and_are_rebuilt(tmp_path):
-    from scripts.silo_io import load_fields, load_json_output
-    (tmp_path / "fields.h5").write_bytes(b"\x89HDF\r\n\x1a\n" + b"\0" * 40)   # truncated
-    with pytest.raises(SystemExit, match=r"fields\.h5 is not a readable HDF5 file .*removed it, rerun make"):
+def test_unreadable_outputs_give_a_message_and_stay_as_they_are(tmp_path):
+    """The loaders name what is wrong and never delete or change the file (the command
+    lines set a refused one aside: tests/scripts/test_damaged_inputs.py)."""
+    from scripts.silo_io import StageInputError, load_fields, load_json_output
+    bad = b"\x89HDF\r\n\x1a\n" + b"\0" * 40   # truncated
+    (tmp_path / "fields.h5").write_bytes(bad)
+    with pytest.raises(StageInputError, match=r"fields\.h5: not a readable HDF5 file"):
         load_fields(tmp_path / "fields.h5")
-    assert not (tmp_path / "fields.h5").exists()   # so make's stage runs again
+    assert (tmp_path / "fields.h5").read_bytes() == bad
     (tmp_path / "fit.json").write_text('{"K": 0.0017, "K_st')
-    with pytest.raises(SystemExit, match=r"fit\.json is not valid JSON .*removed it"):
+    with pytest.raises(StageInputError, match=r"fit\.json: not valid JSON"):
         load_json_output(tmp_path / "fit.json")
-    assert not (tmp_path / "fit.json").exists()
+    assert (tmp_path / "fit.json").read_text() == '{"K": 0.0017, "K_st'
 
 
 def test_front_wall_fields_and_mass_check(tmp_path, rng):
