@@ -35,6 +35,22 @@ def _with_stress_columns(rng, frames, B, c):
     return out
 
 
+def coarse_grained_interior(tmp_path, frames, L, B, D):
+    """Coarse-grain stress-column frames; the deep fields and the interior cells (two D
+    from the side walls, above the floor region)."""
+    for s, d in frames:
+        write_binary(tmp_path / f"dump.{s}.bin", [(s, d)])
+    columns = COLUMNS + STRESS_COLUMNS
+    assert set(cg.STRESS_INPUTS) <= set(columns)
+    res = cg.coarse_grain(case_info(L, B, D), str(tmp_path / "dump.*.bin"), tmp_path / "f.h5",
+                          quiet=True, columns=columns, deep_margin=0.01)
+    deep = res["deep"]
+    X, Z = deep["X"], deep["Z"]
+    inner = (X > -L + 2 * D) & (X < -2 * D)
+    rows = (Z > 3 * D) & np.isfinite(deep["phi"]).all(axis=1)
+    return res, deep, np.ix_(rows, inner)
+
+
 def test_uniform_stress_state_is_recovered_with_its_sign(tmp_path):
     rng = np.random.default_rng(7)
     L, B, D, c = 0.03, 0.005, 0.001, 0.58
@@ -42,21 +58,10 @@ def test_uniform_stress_state_is_recovered_with_its_sign(tmp_path):
     frames = make_frames(rng, L=L, B=B, D=D, K=1.5e-3, Q=1e-7, H0=0.05, n_frames=12, c=c,
                          frame_dt=0.1, positions="jittered")
     frames = _with_stress_columns(rng, frames, B, c)
-    for s, d in frames:
-        write_binary(tmp_path / f"dump.{s}.bin", [(s, d)])
-    info = case_info(L, B, D)
-    columns = COLUMNS + STRESS_COLUMNS
-    assert set(cg.STRESS_INPUTS) <= set(columns)
-    res = cg.coarse_grain(info, str(tmp_path / "dump.*.bin"), tmp_path / "f.h5", quiet=True,
-                          columns=columns, deep_margin=0.01)
-    deep = res["deep"]
-    # interior cells (two D from the side walls, above the floor region): the kernel of
-    # width D/2 sums each grain's share exactly, so the fields equal the state to the
-    # density noise of a jittered packing in a cell of ~10 grains x 12 frames (2 %)
-    X, Z = deep["X"], deep["Z"]
-    inner = (X > -L + 2 * D) & (X < -2 * D)
-    rows = (Z > 3 * D) & np.isfinite(deep["phi"]).all(axis=1)
-    sel = np.ix_(rows, inner)
+    res, deep, sel = coarse_grained_interior(tmp_path, frames, L, B, D)
+    # in the interior cells the kernel of width D/2 sums each grain's share exactly, so the
+    # fields equal the state to the density noise of a jittered packing in a cell of ~10
+    # grains x 12 frames (2 %)
     phi = np.nanmean(deep["phi"][sel])
     assert phi == pytest.approx(c, rel=0.02)
     # sign: a compressed state gives a positive pressure (the error the issue names would
@@ -99,15 +104,7 @@ def test_kinetic_shear_stress_has_the_sign_of_the_momentum_flux(tmp_path):
         sc = np.column_stack([-P0 * share, -P0 * share, -P0 * share, np.zeros(n)])
         wf = np.column_stack([np.zeros(n), np.zeros(n), SN0 * 2 * share / B])
         out.append((step, np.column_stack([d, np.zeros((n, 4)), sc, wf])))
-    for s, d in out:
-        write_binary(tmp_path / f"dump.{s}.bin", [(s, d)])
-    res = cg.coarse_grain(case_info(L, B, D), str(tmp_path / "dump.*.bin"), tmp_path / "f.h5",
-                          quiet=True, columns=COLUMNS + STRESS_COLUMNS, deep_margin=0.01)
-    deep = res["deep"]
-    X, Z = deep["X"], deep["Z"]
-    inner = (X > -L + 2 * D) & (X < -2 * D)
-    rows = (Z > 3 * D) & np.isfinite(deep["phi"]).all(axis=1)
-    sel = np.ix_(rows, inner)
+    _, deep, sel = coarse_grained_interior(tmp_path, out, L, B, D)
     phi = np.nanmean(deep["phi"][sel])
     want = 2450 * phi * S ** 2          # 3.6 Pa
     # 10 %: the sampling of <xi^2> over ~10 grains x 12 frames per cell, averaged over
