@@ -195,6 +195,34 @@ def table1_analogue(fs) -> list[str]:
     return rows
 
 
+def cluster_table() -> list[str]:
+    """paper-run5 at 64, 256 and 1024 ranks from the committed load-balance measurement
+    (analysis.decomposition, the same rule as `make estimate`)."""
+    from analysis import decomposition as dc
+    from dem_cases.case import THROUGHPUT_PER_RANK, load_case
+    meas = dc.measured(ROOT)
+    if meas is None:
+        return ["No committed decomposition measurement (`make decomposition CASE=...` on a run's dumps).", ""]
+    case = load_case(ROOT / "dem_cases" / "cases" / "paper-run5.toml")
+    p, d = case.params, case.derived
+    g, D = p["geometry"], p["grains"]["diameter"]
+    h_mean = 0.5 * (g["fill_height"] + d["H_end_estimate"]) + g["orifice_height"]
+    rows = [f"`paper-run5` (Table 1 run 5 at the paper's size: {d['grain_count_estimate']:,} grains, "
+            f"{d['particle_steps_estimate']:.2e} particle-steps) from the load balance measured on "
+            f"`{meas['case']}` ({meas['frames']} frames; `reference/{meas['case']}/decomposition.json`), "
+            f"{THROUGHPUT_PER_RANK:.1e} particle-steps/s per rank and a ghost costing "
+            f"{meas['ghost_cost_beta']:.2f} of an owned grain's step (calibrated on one node's two-rank "
+            "speed-up). Not measured: communication between nodes.", "",
+            "| ranks | X slabs: efficiency | X slabs: wall time (h) | X x Z grid: efficiency | X x Z grid: wall time (h) |",
+            "| --- | --- | --- | --- | --- |"]
+    for n in (64, 256, 1024):
+        e = dc.parallel_estimate(meas, n, g["width"], h_mean, D, d["grain_count_estimate"], 1.5 * D)
+        t = {k: d["particle_steps_estimate"] / (THROUGHPUT_PER_RANK * n * v["efficiency"]) / 3600 for k, v in e.items()}
+        rows.append(f"| {n} | {e['x-slabs']['efficiency']:.2f} | {t['x-slabs']:.1f} | "
+                    f"{e['grid']['efficiency']:.2f} | {t['grid']:.1f} |")
+    return rows + [""]
+
+
 def page() -> str:
     fs = fits()
     lines = ["# Results of the reference campaign", "",
@@ -214,7 +242,8 @@ def page() -> str:
              "drawdown (`analysis.stationarity`); the verdicts use the windows from which all of them "
              "have settled, and none when some never settles within the drawdown reached.", "",
              *layer_table(fs), "",
-             "## Table 1 side by side", "", *table1_analogue(fs), ""]
+             "## Table 1 side by side", "", *table1_analogue(fs), "",
+             "## The paper's scale on a cluster", "", *cluster_table()]
     return "\n".join(lines)
 
 
