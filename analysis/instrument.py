@@ -16,8 +16,6 @@ import json
 import math
 from pathlib import Path
 
-import numpy as np
-
 from analysis import coarse_grain as cg
 from analysis.synthetic import case_info, make_frames, write_binary
 from dem_cases.case import BEVERLOO_C, BEVERLOO_K, load_case

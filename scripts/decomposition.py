@@ -17,8 +17,6 @@ import json
 import sys
 from pathlib import Path
 
-import numpy as np
-
 from analysis import decomposition as dc
 from analysis import dumps as dmp
 from dem_cases.case import SPEEDUP_TWO_RANKS

@@ -10,7 +10,6 @@ one to copy. Prints a table; --json writes the scores.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 

@@ -8,60 +8,18 @@ import json
 import shutil
 from pathlib import Path
 
-import h5py
 import numpy as np
 
+from analysis.fields_io import FIELDS_REQUIRED, FIELDS_REQUIRED_ATTRS, StageInputError, load_fields  # noqa: F401
 from dem_cases.atomic import atomic_path, atomic_write, require_writable  # noqa: F401
 
 ROOT = Path(__file__).resolve().parent.parent
 
 
-class StageInputError(ValueError):
-    """An input a stage cannot use (missing, damaged, or not written by this harness);
-    the message names the file and what is wrong with it."""
-
-    def __init__(self, path, reason, missing=False):
-        self.path, self.reason, self.missing = Path(path), reason, missing
-        super().__init__(f"{path}: {reason}")
-
-
-# what every fields.h5 of this harness holds (the fit and the report read these)
-FIELDS_REQUIRED_ATTRS = ("Q", "c0", "Hdot", "Q_meter", "Q_ratio")
-FIELDS_REQUIRED = ("deep/Z", "deep/Xhalf", "deep/W", "deep/J", "deep/Jmax", "deep/Xmax",
-                   "deep/jmax_over_Q_se", "timeseries/H")
 # what every fit.json holds, with its type (the report and the campaign read these)
 FIT_REQUIRED = {"case": str, "geometry": str, "L": float, "B": float, "D": float, "b": float,
                 "K": float, "K_stderr": float, "Q": float, "Q_meter": float, "lambda": float,
                 "Z_data": list, "Jmax_data": list, "Jmax_se_data": list, "avalanche": dict}
-
-
-def load_fields(path) -> dict:
-    """fields.h5 as nested dicts of numpy arrays, attributes under 'attrs'. Never
-    changes the file; raises StageInputError when it is missing, unreadable or lacks
-    what every fields.h5 of this harness holds."""
-    def grp(g):
-        out = {k: (grp(v) if isinstance(v, h5py.Group) else v[()]) for k, v in g.items()}
-        out["attrs"] = {k: (v.decode() if isinstance(v, bytes) else v) for k, v in g.attrs.items()}
-        return out
-    path = Path(path)
-    if not path.exists():
-        raise StageInputError(path, "does not exist: run `make coarse-grain CASE=...` first", missing=True)
-    try:
-        with h5py.File(path, "r") as f:
-            F = grp(f)
-    except OSError as exc:
-        raise StageInputError(path, f"not a readable HDF5 file ({exc})") from None
-    for name in FIELDS_REQUIRED:
-        node = F
-        for part in name.split("/"):
-            node = node.get(part) if isinstance(node, dict) else None
-        if node is None:
-            raise StageInputError(path, f"has no dataset {name}: not a fields.h5 of this harness "
-                                        "(or of a version before per-row errors)")
-    missing = [k for k in FIELDS_REQUIRED_ATTRS if k not in F["attrs"]]
-    if missing:
-        raise StageInputError(path, f"has no attribute {missing[0]}: not a fields.h5 of this harness")
-    return F
 
 
 def _type_ok(v, t) -> bool:
