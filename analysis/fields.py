@@ -264,7 +264,7 @@ def layer_momentum_balance(X, Z, fields, alpha, x_origin, z_origin, xs, zsurf, h
     return out
 
 
-ANGLE_TOLERANCE_DEG = 1.5   # stationarity of the surface angle (issue tolerance, degrees)
+ANGLE_TOLERANCE_DEG = 1.5   # stationarity of the surface angle (degrees): the layer prediction's angle test
 
 
 def grain_surface_angle(x, z, r, xlo, xhi, D, side=True):

@@ -345,7 +345,8 @@ def fit_run(run_dir, z_min=None) -> dict:
         km.append(k_)
         qd.append(w["q"])
         kd.append(w["k"])
-        # the done-when's two numbers per window: the surface angle and the peak of k(x),
+        # the two numbers the layer prediction is judged by, per window: the surface angle
+        # and the peak of k(x),
         # model (no fitted parameter when calibrated) against DEM
         k_dem = float(np.nanmax(w["k"])) if np.any(np.isfinite(w["k"])) else float("nan")
         per.append({"H": float(w["attrs"]["H"]), "angle_dem_deg": math.degrees(float(w["attrs"]["alpha"])),

@@ -86,7 +86,7 @@ def test_known_flow_recovered(tmp_path, rng, fmt):
     assert res["attrs"]["Q"] == pytest.approx(Q, rel=0.01)
     ok = rows & (deep["Jmax"] / res["attrs"]["Q"] > 0.02) & (deep["Jmax"] / res["attrs"]["Q"] < 0.98)
     Kf, se = calibrate.fit_kinematic_constant(Z[ok], deep["Jmax"][ok] / res["attrs"]["Q"], L)
-    assert Kf == pytest.approx(K, rel=0.03)   # the target for synthetic data
+    assert Kf == pytest.approx(K, rel=0.03)   # the target for synthetic data of known K
     with h5py.File(tmp_path / "f.h5") as f:
         assert f["deep/W"].shape == (len(Z), len(X))
         assert f["deep/W"].attrs["units"] == "m/s"

@@ -6,7 +6,7 @@ SiloCoarseGraining, block bootstrap, fit_deep_flow with the default row rule) an
 back with K and Q. Grain positions are packing-like (one grain per cell of a jittered
 lattice): a Poisson gas overstates the density noise of a dense packing several times.
 
-Targets (the issue's): at the default settings (Gaussian of width D/2, cell D) K within
+Targets: at the default settings (Gaussian of width D/2, cell D) K within
 2 % and Q within 1 %; at every setting within 5 %; with DEM-sized velocity noise the
 quoted K error (times model.calibrate.INSTRUMENT_SE_FACTOR) describes the scatter over
 realisations. The measured values are printed by `python scripts/instrument.py`; the
@@ -26,7 +26,7 @@ GEOMETRIES = geometries()
 def test_known_K_and_Q_at_every_shipped_geometry(tmp_path, geo):
     g = geo[1]
     fit, Qm = measure(tmp_path, np.random.default_rng(20261214), **g)
-    # the targets at the default settings: Q within 1 %, K within 2 %
+    # the instrument's targets at the default settings: Q within 1 %, K within 2 %
     assert Qm == pytest.approx(g["Q"], rel=0.01)
     assert fit["K"] == pytest.approx(g["K"], rel=0.02)
 
@@ -38,7 +38,7 @@ def test_known_K_over_the_coarse_graining_settings(tmp_path, kernel, width, cell
     D = g["D"]
     fit, Qm = measure(tmp_path, np.random.default_rng(20261214), kernel=kernel,
                       width=None if width is None else width * D, cell=cell * D, **g)
-    # the targets over the settings: K and Q within 5 %
+    # the targets over the settings: K and Q within 5 %
     assert Qm == pytest.approx(g["Q"], rel=0.05)
     assert fit["K"] == pytest.approx(g["K"], rel=0.05)
 

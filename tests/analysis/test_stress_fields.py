@@ -64,7 +64,7 @@ def test_uniform_stress_state_is_recovered_with_its_sign(tmp_path):
     # grains x 12 frames (2 %)
     phi = np.nanmean(deep["phi"][sel])
     assert phi == pytest.approx(c, rel=0.02)
-    # sign: a compressed state gives a positive pressure (the error the issue names would
+    # sign: a compressed state gives a positive pressure (a sign slip would
     # give -P0 here, or mu below its value when the kinetic part was added with the
     # opposite sign)
     assert np.nanmean(deep["pressure"][sel]) == pytest.approx(P0 + 2450 * phi * S_KIN ** 2 / 3, rel=0.02)
