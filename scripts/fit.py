@@ -346,8 +346,7 @@ def fit_run(run_dir, z_min=None) -> dict:
         qd.append(w["q"])
         kd.append(w["k"])
         # the two numbers the layer prediction is judged by, per window: the surface angle
-        # and the peak of k(x),
-        # model (no fitted parameter when calibrated) against DEM
+        # and the peak of k(x), model (no fitted parameter when calibrated) against DEM
         k_dem = float(np.nanmax(w["k"])) if np.any(np.isfinite(w["k"])) else float("nan")
         per.append({"H": float(w["attrs"]["H"]), "angle_dem_deg": math.degrees(float(w["attrs"]["alpha"])),
                     "angle_model_deg": math.degrees(model_surface_angle(m, dm)),
