@@ -57,6 +57,10 @@ def fit_kinematic_constant_profiles(X, Z, W, L, Q, K0=None):
     return K, K * float(np.sqrt(cov))
 
 
+# the paper's lambda = K / B for its glass beads (section 4.1, figure 9, L/D = 79-120)
+PAPER_LAMBDA = 0.26
+
+
 def gap_ratio(K, B):
     """lambda = K / B (figure 9; the paper finds lambda = 0.26 for glass beads)."""
     kinematic.check_positive("K", K)

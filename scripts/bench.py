@@ -41,8 +41,8 @@ def best_of(fn, n=5):
 
 
 def bench_model():
-    from model import avalanche, kinematic
-    m = avalanche.AvalancheModel(L=0.06, K=0.26 * 3.5e-3, Q=680e-6, B=3.5e-3, D=5e-4,
+    from model import avalanche, calibrate, kinematic
+    m = avalanche.AvalancheModel(L=0.06, K=calibrate.PAPER_LAMBDA * 3.5e-3, Q=680e-6, B=3.5e-3, D=5e-4,
                                  mu_w=math.tan(math.radians(13.1)), mu0=0.38, chi=1.21)
     XX, ZZ = np.meshgrid(np.linspace(-0.06, 0, 200), np.linspace(1e-3, 0.15, 100))
 

@@ -31,9 +31,9 @@ from scripts.silo_io import atomic_json, command_line, load_fit, replace_dir, sa
 from dem_cases.case import SCHEMA  # noqa: E402
 from dem_cases.paper import table1  # noqa: E402
 from model import kinematic  # noqa: E402
+from model.calibrate import PAPER_LAMBDA  # noqa: E402
 from model.scales import G  # noqa: E402
 
-PAPER_LAMBDA = 0.26   # section 4.1, figure 9
 DEFAULT_SIDE_WALL = SCHEMA["contact"]["side_wall_friction"][1]   # the cases' default
 # Table 1 of the reference paper: run, B (mm), D (mm), b (mm), mdot (g/s), Q (mm^2/s), Q^, I_max
 PAPER_TABLE1 = [tuple(r.values()) for r in table1()]
@@ -113,7 +113,7 @@ def verdicts(run_dirs, fits, tmp):
                     label=f"{ex['lambda_inf']:.3f} + {ex['a']:.2f} D/L")
         if others:
             res["other_gaps"] = others
-        ax.axhline(PAPER_LAMBDA, color="b", ls="--", lw=0.8, label="paper, 0.26 (L/D = 79-120)")
+        ax.axhline(PAPER_LAMBDA, color="b", ls="--", lw=0.8, label=f"paper, {PAPER_LAMBDA} (L/D = 79-120)")
         ax.axvspan(79, 120, color="b", alpha=0.07)
         ax.set_xlabel("L / D")
         ax.set_ylabel(r"$\lambda = K/B$")
@@ -130,8 +130,8 @@ def verdicts(run_dirs, fits, tmp):
             if ex:
                 dev = (ex["lambda_inf"] - PAPER_LAMBDA) / ex["lambda_inf_stderr"]
                 txt.append(f"K {name}: lambda_inf = {_fmt(ex['lambda_inf'], ex['lambda_inf_stderr'])} "
-                           f"({dev:+.1f} standard errors from the paper's 0.26; chi^2/dof "
-                           f"{ex['chi2_dof']:.1f}); runs within 2 standard errors of 0.26 at L/D = "
+                           f"({dev:+.1f} standard errors from the paper's {PAPER_LAMBDA}; chi^2/dof "
+                           f"{ex['chi2_dof']:.1f}); runs within 2 standard errors of {PAPER_LAMBDA} at L/D = "
                            f"{', '.join(f'{x:.0f}' for x in res[name]['L_over_D_within_paper_2se']) or 'none'}")
         for bd, o in others.items():
             ex = o["extrapolation"]
@@ -449,7 +449,7 @@ def main(argv=None):
     axes[0].errorbar(B * 1e3, K * 1e3, yerr=Kse * 1e3, fmt="ko", ms=4, label="DEM runs")
     bb = np.linspace(0, B.max() * 1.1, 10)
     axes[0].plot(bb * 1e3, lam * bb * 1e3, "b-", label=f"K = {lam:.3f} B (fit)")
-    axes[0].plot(bb * 1e3, PAPER_LAMBDA * bb * 1e3, "b--", lw=0.8, label="K = 0.26 B (paper)")
+    axes[0].plot(bb * 1e3, PAPER_LAMBDA * bb * 1e3, "b--", lw=0.8, label=f"K = {PAPER_LAMBDA} B (paper)")
     if affine:
         axes[0].plot(bb * 1e3, (affine["K0"] + affine["lambda"] * bb) * 1e3, "g-",
                      label=f"K = {affine['K0'] * 1e3:.2f} mm + {affine['lambda']:.3f} B")
@@ -496,7 +496,7 @@ def main(argv=None):
             if np.isfinite(Kv[m]).any():
                 ax.errorbar(LD[m] + 0.8, (Kv / B)[m], yerr=(Kvs / B)[m], fmt="s", color=c, mfc="none",
                             ms=4, capsize=2, label=f"B/D = {bd:g}, virtual origin")
-        ax.axhline(PAPER_LAMBDA, color="b", ls="--", lw=0.8, label="paper, 0.26 (L/D = 79-120)")
+        ax.axhline(PAPER_LAMBDA, color="b", ls="--", lw=0.8, label=f"paper, {PAPER_LAMBDA} (L/D = 79-120)")
         ax.set_xlabel("L / D")
         ax.set_ylabel(r"$\lambda = K/B$")
         ax.set_title("Size ladder")
@@ -526,7 +526,7 @@ def main(argv=None):
     grid[1][0].legend(fontsize=6)
     grid[1][0].set_title("The same rows, each at its own K and Z0")
     hh = np.linspace(1e-3, max(np.max(np.array(f["Z_data"]) * f["B"] / f["L"] ** 2) for f in fits) * 1.05, 200)
-    for lm, st, lab in ((lam, "b-", f"theory, lambda = {lam:.3f}"), (PAPER_LAMBDA, "b--", "theory, lambda = 0.26")):
+    for lm, st, lab in ((lam, "b-", f"theory, lambda = {lam:.3f}"), (PAPER_LAMBDA, "b--", f"theory, lambda = {PAPER_LAMBDA}")):
         j, x = kinematic.max_current(lm * hh)
         axes[0].plot(hh, j, st, lw=1, label=lab)
         axes[1].plot(hh, x, st, lw=1)

@@ -25,7 +25,7 @@ from dem_cases.atomic import atomic_write
 from scripts.silo_io import (atomic_json, command_line, layer_cells, load_fit, load_json_output, load_run, require_writable,  # noqa: E402
                               replace_dir, save_figure, wall_slip_speed, windows)
 
-from model import avalanche, kinematic  # noqa: E402
+from model import avalanche, calibrate, kinematic  # noqa: E402
 from analysis import fields as afields  # noqa: E402
 
 plt.rcParams.update({"figure.dpi": 110, "font.size": 9, "axes.grid": True, "grid.alpha": 0.3})
@@ -529,7 +529,7 @@ def write_index(out_dir, fit, figs):
         ("K, paper's unweighted fit over every row above b/2 (mm)",
          f"{fit['K_unweighted_all_rows'] * 1e3:.3f} +- {fit['K_unweighted_all_rows_stderr'] * 1e3:.3f}"),
         ("K from W(X) profiles (mm)", f"{fit['K_profiles'] * 1e3:.3f} +- {fit['K_profiles_stderr'] * 1e3:.3f}"),
-        ("lambda = K/B", f"{fit['lambda']:.3f} (paper: 0.26)"),
+        ("lambda = K/B", f"{fit['lambda']:.3f} (paper: {calibrate.PAPER_LAMBDA})"),
         ("measured surface angle (deg)", f"{fit['surface_angle_deg']:.1f}"),
         ("mobilised wall friction |tau_w|/sigma_n, median (quartiles)",
          _wall_row(fit.get("wall_friction_mobilised"))),
