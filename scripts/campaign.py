@@ -539,7 +539,7 @@ def main(argv=None):
     axes[0].legend(fontsize=6)
     save_figure(fig, tmp / "collapse.png")
     figs.append(("collapse.png", "J_max/Q and X_max/L of all runs against H^ = H B / L^2, over the "
-                 "theory with the fitted lambda and with the paper's 0.26 (paper figure 10); below, "
+                 f"theory with the fitted lambda and with the paper's {PAPER_LAMBDA} (paper figure 10); below, "
                  "the same rows against each run's own Z^ = (Z - Z0) K / L^2. The strands of the top "
                  "row are runs of different K / B: H^ assumes K = lambda B with one lambda, which the "
                  "K-B-D fits reject; each run's rows lie on (4.5) at its own K and Z0."))
@@ -616,7 +616,7 @@ def main(argv=None):
 <style>body{{font-family:sans-serif;max-width:1100px;margin:auto}} td,th{{padding:2px 8px;text-align:right}}
 img{{max-width:100%}}</style></head><body>
 <h1>Campaign: {len(fits)} DEM runs against the kinematic model</h1>
-<p>Fitted lambda = K/B = {lam:.3f} +- {lam_se:.3f} (paper: 0.26 for glass beads).
+<p>Fitted lambda = K/B = {lam:.3f} +- {lam_se:.3f} (paper: {PAPER_LAMBDA} for glass beads).
 {(f"K = K0 + lambda B: K0 = {affine['K0'] * 1e3:.2f} +- {affine['K0_stderr'] * 1e3:.2f} mm, "
   f"lambda = {affine['lambda']:.3f} +- {affine['lambda_stderr']:.3f} (chi^2/dof {affine['chi2_dof']:.1f}).")
  if affine else "K = K0 + lambda B needs runs at two gaps or more."}

@@ -22,7 +22,7 @@ import numpy as np  # noqa: E402
 
 from scripts.silo_io import save_figure
 
-from model import avalanche, kinematic  # noqa: E402
+from model import avalanche, calibrate, kinematic  # noqa: E402
 
 
 def figure2(path):
@@ -51,7 +51,7 @@ def figure2(path):
 
 def figure4(path):
     # run 3 of Table 1: B = 3.5 mm, D = 0.5 mm, Q = 680 mm^2/s, L = 60 mm, K = 0.26 B
-    m = avalanche.AvalancheModel(L=0.06, K=0.26 * 3.5e-3, Q=680e-6, B=3.5e-3, D=5e-4,
+    m = avalanche.AvalancheModel(L=0.06, K=calibrate.PAPER_LAMBDA * 3.5e-3, Q=680e-6, B=3.5e-3, D=5e-4,
                                  mu_w=math.tan(math.radians(13.1)), mu0=0.38, chi=1.21)
     H = 0.1
     sol = m.solve(H, n=401)
