@@ -410,6 +410,28 @@ def layer_closures(fits, tmp):
     return figs, [part], {"layer_closures": out}
 
 
+def campaign_verdicts(fits) -> list[str]:
+    """The campaign's verdicts in a few plain sentences, for the top of its page."""
+    est = [f.get("estimators") or {} for f in fits]
+    decisive = [f["case"] for f, e in zip(fits, est) if e.get("decisive_range")]
+    out = [f"Deep flow: {len(decisive)} of {len(fits)} runs take their rows far enough above the "
+           "virtual origin (30 Z0 and Z K / L^2 = 0.1) for the estimator not to decide K"
+           + (f" ({', '.join(decisive)})." if decisive else "; in the others the fit through the origin "
+              "and the fit with a virtual origin differ, and verdicts are given under both.")]
+    for f, e in zip(fits, est):
+        if f["case"] in decisive and e.get("upper"):
+            u = e["upper"]
+            out.append(f"{f['case']}: over its upper rows K = {u['K_origin'] * 1e3:.2f} ± {u['K_origin_se'] * 1e3:.2f} mm "
+                       f"through the origin and {u['K_virtual_origin'] * 1e3:.2f} ± {u['K_virtual_origin_se'] * 1e3:.2f} mm "
+                       f"with a virtual origin (lambda {u['K_virtual_origin'] / f['B']:.3f}); the offset Z0 "
+                       + ("explains" if u["offset_explains_difference"] else "does not explain") + " the difference.")
+    ws = [f.get("window_stationarity") for f in fits if f.get("window_stationarity")]
+    none = sum(w["verdict_from"] is None for w in ws)
+    out.append(f"Layer: {none} of {len(ws)} runs with descent windows have no stationary window within the "
+               "drawdown they reach, so no closure is called failed there.")
+    return out
+
+
 def beverloo(b_minus, C, k, D):
     return C * np.sqrt(G) * np.clip(b_minus - k * D, 0, None) ** 1.5
 
@@ -612,10 +634,13 @@ def main(argv=None):
     th = "".join(f"<th>{h}</th>" for h in head)
     body = "\n".join(f'<figure><img src="{n}"><figcaption>{html.escape(c)}</figcaption></figure>'
                      for n, c in figs)
+    verdicts_top = "".join(f"<li>{html.escape(v)}</li>" for v in campaign_verdicts(fits))
     page = f"""<!doctype html><html><head><meta charset="utf-8"><title>Campaign</title>
 <style>body{{font-family:sans-serif;max-width:1100px;margin:auto}} td,th{{padding:2px 8px;text-align:right}}
 img{{max-width:100%}}</style></head><body>
 <h1>Campaign: {len(fits)} DEM runs against the kinematic model</h1>
+<h2>Verdicts</h2><ul>{verdicts_top}</ul>
+<h2>Details</h2>
 <p>Fitted lambda = K/B = {lam:.3f} +- {lam_se:.3f} (paper: {PAPER_LAMBDA} for glass beads).
 {(f"K = K0 + lambda B: K0 = {affine['K0'] * 1e3:.2f} +- {affine['K0_stderr'] * 1e3:.2f} mm, "
   f"lambda = {affine['lambda']:.3f} +- {affine['lambda_stderr']:.3f} (chi^2/dof {affine['chi2_dof']:.1f}).")
