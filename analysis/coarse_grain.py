@@ -33,7 +33,7 @@ from .fields_io import STRESS_FIELDS, write_h5
 from .grid import Accumulator, Grid
 from dem_cases.atomic import require_writable
 from dem_cases.provenance import harness_version, verify_dumps
-from model.scales import G
+from model.scales import G, sphere_volume
 
 def load_case_info(path) -> dict:
     """case.json written by dem_cases.render, or a case TOML (validated)."""
@@ -259,7 +259,7 @@ class SiloCoarseGraining:
             first[name]  # raises DumpError naming the column
         self.bounds.check(first)
         rad = first["radius"] if first.has("radius") else np.full(first.natoms, 0.5 * D)
-        self.v_mean = float(np.mean(4 / 3 * np.pi * rad ** 3))
+        self.v_mean = float(np.mean(sphere_volume(rad)))
         x0, z0 = first["x"], first["z"]
         top = surface_height(x0, z0, rad, self.xlo, self.xhi, D)
         self.c0 = c0 = bulk_solid_fraction(x0, z0, rad, self.xlo, self.xhi, zf, top, B, D)
@@ -363,7 +363,7 @@ class SiloCoarseGraining:
         self.bounds.check(fr)
         x, z, u, w = fr["x"], fr["z"], fr["vx"], fr["vz"]
         r = fr["radius"] if fr.has("radius") else np.full(fr.natoms, 0.5 * self.D)
-        vol = 4 / 3 * np.pi * r ** 3
+        vol = sphere_volume(r)
         ins = (x >= self.xlo) & (x <= self.xhi) & (z >= self.zf)  # grains already outside are not in the silo
         x, z, u, w, vol = x[ins], z[ins], u[ins], w[ins], vol[ins]
         ex = None

@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 from scipy.optimize import curve_fit
 
-from model.scales import G, mu_of_inertia
+from model.scales import G, mu_of_inertia, sphere_volume
 
 from . import dumps
 
@@ -48,7 +48,7 @@ def chute_profiles(run_dir, dz=None) -> dict:
         u_frames.append(float(np.mean(fr["vx"][flow])) if flow.any() else float("nan"))
         i = np.clip((z / dz).astype(int), 0, nb - 1)
         r = fr["radius"]
-        v = 4 / 3 * np.pi * r ** 3
+        v = sphere_volume(r)
         m = rho * v
         u, w = fr["vx"], fr["vz"]
         for k, val in (("vol", v), ("m", m), ("mu", m * u), ("mw", m * w), ("muu", m * u * u),
@@ -234,7 +234,7 @@ def shear_profile(run_dir, frames=None, dz=None) -> dict:
     n = 0
     for fr in dumps.read_frames([str(f) for f in files], columns=meta["columns"]):
         i = np.clip((fr["z"] / dz).astype(int), 0, nb - 1)
-        v = 4 / 3 * np.pi * fr["radius"] ** 3
+        v = sphere_volume(fr["radius"])
         vol += np.bincount(i, weights=v, minlength=nb)
         m += np.bincount(i, weights=rho * v, minlength=nb)
         mu_ += np.bincount(i, weights=rho * v * fr["vx"], minlength=nb)

@@ -10,6 +10,8 @@ import struct
 
 import numpy as np
 
+from model.scales import sphere_volume
+
 COLUMNS = ("id", "type", "x", "y", "z", "vx", "vy", "vz", "radius")
 
 
@@ -65,7 +67,7 @@ def make_frames(rng, L=0.03, B=0.005, D=0.001, K=1.5e-3, Q=5e-4, H0=0.09, zf=-0.
     side = orifice == "side"
     span = L if side else 2 * L
     r = 0.5 * D
-    v = 4 / 3 * np.pi * r ** 3
+    v = sphere_volume(r)
     frames = []
     n0 = None
     for i in range(n_frames):

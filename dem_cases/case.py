@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from model.calibrate import default_z_min
-from model.scales import G
+from model.scales import G, sphere_volume
 # Settled solid fraction used only to *estimate* grain counts before a run; the run
 # measures the real one.
 C_ESTIMATE = 0.56
@@ -291,7 +291,7 @@ def bulk_solid_fraction(x, z, r, xmin, xmax, zfloor, H, B, D):
     import numpy as np
     lo, hi = zfloor + 3 * D, H - 3 * D
     inside = (z > lo) & (z < hi) & (x > xmin + D) & (x < xmax - D)
-    return float(np.sum(4 / 3 * np.pi * r[inside] ** 3) / ((hi - lo) * (xmax - xmin - 2 * D) * B))
+    return float(np.sum(sphere_volume(r[inside])) / ((hi - lo) * (xmax - xmin - 2 * D) * B))
 
 
 def surface_height_from_count(atoms, grain_volume, span, gap, c0, zfloor):

@@ -11,6 +11,11 @@ from .kinematic import check_positive
 G = 9.81
 
 
+
+def sphere_volume(radius):
+    """Volume of a grain of the given radius (m): 4/3 pi r^3, arrays elementwise."""
+    return 4.0 / 3.0 * math.pi * radius ** 3
+
 def _pos(**kw):
     for k, v in kw.items():
         check_positive(k, v)

@@ -33,6 +33,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 
 from analysis import coarse_grain as cg  # noqa: E402
 from analysis import dumps as dmp  # noqa: E402
+from model.scales import sphere_volume  # noqa: E402
 from scripts.silo_io import atomic_json, load_fields, save_figure  # noqa: E402
 
 
@@ -97,7 +98,7 @@ def run_crossings(run_dir, planes_mm=None) -> dict:
             if t is None or not t0 - 1e-9 <= t <= t1 + 1e-9:
                 continue
             heights.append(H)
-            yield t, fr["id"].astype(np.int64), fr["z"], rho * 4 / 3 * np.pi * fr["radius"] ** 3
+            yield t, fr["id"].astype(np.int64), fr["z"], rho * sphere_volume(fr["radius"])
 
     cross, out, time = plane_crossings(frames(), planes, lambda k: planes < heights[k] - margin)
     q_meter_mass = float(at["Q_meter"]) * float(at["c0"]) * rho * B    # kg/s, as metered
