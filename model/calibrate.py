@@ -234,6 +234,7 @@ INSTRUMENT_SE_FACTOR = 2.0
 
 DECISIVE_Z_OVER_Z0 = 30.0     # rows this many virtual-origin heights up: Z - Z0 ~ Z
 DECISIVE_ZHAT = 0.1           # and this far into (4.5)'s decay, Z K / L^2
+MEASURED_SIGMAS = 3.0         # a row's current counts as measured when j >= 3 j_se
 
 
 def compare_estimators(Z, j, j_se, L, boot=None, se_factor=1.0, virtual=None) -> dict:
@@ -241,16 +242,22 @@ def compare_estimators(Z, j, j_se, L, boot=None, se_factor=1.0, virtual=None) ->
     virtual origin Z0 shifts it to Z - Z0, which matters only where Z is not >> Z0. Over
     the upper half of the rows (Z above their median) both fits are repeated: they must
     give the same K within 2 combined standard errors where the rows reach far enough
-    (Z_max >= DECISIVE_Z_OVER_Z0 Z0 and Z_max K / L^2 >= DECISIVE_ZHAT). Also the
+    (Z_max >= DECISIVE_Z_OVER_Z0 Z0 and Z_max K / L^2 >= DECISIVE_ZHAT, Z_max the highest
+    row whose current is measured, j >= MEASURED_SIGMAS j_se). Also the
     virtual-origin fit's own halves. Returns a dict (errors ``_se``)."""
     Z, j, s = (np.asarray(a, float) for a in (Z, j, j_se))
     if virtual is None:
         virtual = _scale_errors(fit_rows(Z, j, s, L, virtual_origin=True, boot=boot), se_factor)
     med = np.median(Z)
     hi, lo = Z > med, Z <= med
-    out = {"Z_max": float(Z.max()), "Z0": virtual["Z0"], "Z0_se": virtual["Z0_se"],
-           "Z_max_over_Z0": float(Z.max() / virtual["Z0"]) if virtual["Z0"] > 0 else float("inf"),
-           "Zhat_max": float(Z.max() * virtual["K"] / L ** 2)}
+    # the reach of the rows is that of the rows whose current is measured (j at least
+    # MEASURED_SIGMAS errors above zero): rows where J_max has decayed into the noise pass
+    # the row rule j > 0.02 only when their noise lifts them, and carry no information
+    measured = j >= MEASURED_SIGMAS * s
+    z_top = float(Z[measured].max()) if measured.any() else float("nan")
+    out = {"Z_max": z_top, "Z_max_all_rows": float(Z.max()), "Z0": virtual["Z0"], "Z0_se": virtual["Z0_se"],
+           "Z_max_over_Z0": float(z_top / virtual["Z0"]) if virtual["Z0"] > 0 else float("inf"),
+           "Zhat_max": float(z_top * virtual["K"] / L ** 2)}
     out["decisive_range"] = bool(out["Z_max_over_Z0"] >= DECISIVE_Z_OVER_Z0
                                  and out["Zhat_max"] >= DECISIVE_ZHAT)
     sub = lambda m: None if boot is None else np.asarray(boot, float)[m]

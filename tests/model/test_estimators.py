@@ -70,3 +70,16 @@ def test_fit_deep_flow_carries_the_comparison(rng):
     v = calibrate.fit_deep_flow(Z, j, se, L, z_min=0.0)
     assert v["estimators"]["upper"]["rows"] + v["estimators"]["lower"]["rows"] == v["rows"].sum()
     assert v["estimators"]["Z0"] == v["virtual_origin"]["Z0"]
+
+
+def test_rows_in_the_noise_do_not_extend_the_reach(rng):
+    """Rows far up where J_max has decayed below its error (here j = 0.021 +- 0.012, as the
+    few-frame top rows of a tall run) pass the row rule j > 0.02 by their noise alone: the
+    reach Z_max is that of the highest row measured to 3 errors."""
+    Z, j, se = rows(rng, 0.05, 0.01)
+    Zn = np.r_[Z, 0.17, 0.175]
+    jn = np.r_[j, 0.021, 0.022]
+    sn = np.r_[se, 0.012, 0.012]
+    e = calibrate.compare_estimators(Zn, jn, sn, L)
+    assert e["Z_max"] == pytest.approx(Z.max())
+    assert e["Z_max_all_rows"] == pytest.approx(0.175)
