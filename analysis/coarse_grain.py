@@ -557,14 +557,17 @@ def row_discharge_and_current(W, X, span, side):
 
 def _row_flux_current(acc, grid, c0, side):
     """Solid-flux Q_row and J_max per row of an accumulator, without the full field set
-    (the bootstrap calls it N_BOOTSTRAP times)."""
+    (the bootstrap calls it N_BOOTSTRAP times), with the grains' mean W and the current J
+    of every cell (for their errors)."""
     cellv = grid.cell_volume
     with np.errstate(divide="ignore", invalid="ignore"):
         frames = acc.frames.reshape(grid.shape)
+        enough = acc.sums["count"].reshape(grid.shape) >= 3
         wf = acc.sums["vol_w"].reshape(grid.shape) / (cellv * frames) / c0
-        wf = np.where(acc.sums["count"].reshape(grid.shape) >= 3, wf, np.nan)
-    q_row, _, jmax, _ = row_discharge_and_current(wf, grid.x, grid.x_edges[-1] - grid.x_edges[0], side)
-    return q_row, np.where(np.isfinite(q_row), jmax, np.nan)
+        wf = np.where(enough, wf, np.nan)
+        W = np.where(enough, acc.sums["vol_w"].reshape(grid.shape) / acc.sums["vol"].reshape(grid.shape), np.nan)
+    q_row, J, jmax, _ = row_discharge_and_current(wf, grid.x, grid.x_edges[-1] - grid.x_edges[0], side)
+    return q_row, np.where(np.isfinite(q_row), jmax, np.nan), W, J
 
 
 def grid_dz(grid) -> float:
@@ -581,10 +584,18 @@ def bootstrap_rows(blocks, grid, c0, side, deep, n=N_BOOTSTRAP, seed=20261213) -
     rng = np.random.default_rng(seed)
     nb = len(blocks)
     qs, js = [], []
+    # per-cell moments of W and J over the resamples (for the profiles' error bars)
+    mom = {k: [0, 0.0, 0.0] for k in ("W", "J")}
     for _ in range(n):
         w = rng.multinomial(nb, np.full(nb, 1.0 / nb))
         acc = Accumulator.merged(blocks, w)
-        q_row, jmax = _row_flux_current(acc, grid, c0, side)
+        q_row, jmax, W, J = _row_flux_current(acc, grid, c0, side)
+        for k, v in (("W", W), ("J", J)):
+            ok = np.isfinite(v)
+            m = mom[k]
+            m[0] = m[0] + ok
+            m[1] = m[1] + np.where(ok, v, 0.0)
+            m[2] = m[2] + np.where(ok, v * v, 0.0)
         qs.append(q_row)
         with np.errstate(invalid="ignore", divide="ignore"):
             js.append(np.where(q_row > 0, jmax / q_row, np.nan))
@@ -593,7 +604,13 @@ def bootstrap_rows(blocks, grid, c0, side, deep, n=N_BOOTSTRAP, seed=20261213) -
     with np.errstate(invalid="ignore"):
         q_se = np.where(seen, np.nanstd(qs, axis=0, ddof=1), np.nan)
         j_se = np.where(seen, np.nanstd(js, axis=0, ddof=1), np.nan)
-    return {"Q_row_se": q_se, "jmax_over_Q_se": j_se,
+    cell_se = {}
+    for k, (c, s1, s2) in mom.items():
+        with np.errstate(invalid="ignore", divide="ignore"):
+            var = (s2 - s1 * s1 / c) / (c - 1)
+        # a cell missing from more than a tenth of the resamples gets no error
+        cell_se[f"{k}_se"] = np.where(c >= 0.9 * n, np.sqrt(np.maximum(var, 0.0)), np.nan)
+    return {"Q_row_se": q_se, "jmax_over_Q_se": j_se, **cell_se,
             # the resamples themselves (rows x resamples): the rows' errors are correlated
             # (shared frames, one normalising Q), and a fit repeated on each resample
             # carries that into K (model.calibrate.fit_rows)

@@ -17,7 +17,7 @@ import numpy as np
 
 from dem_cases.atomic import atomic_path
 
-UNITS = {"Q_row_se": "m^2/s", "jmax_over_Q_se": "1", "row_frames": "1", "jmax_over_Q_boot": "1", "Jmax_over_Q_row": "1", "Jmax_over_Q_row_velocity": "1",
+UNITS = {"Q_row_se": "m^2/s", "W_se": "m/s", "J_se": "m^2/s", "jmax_over_Q_se": "1", "row_frames": "1", "jmax_over_Q_boot": "1", "Jmax_over_Q_row": "1", "Jmax_over_Q_row_velocity": "1",
          "resample": "1", "sigma_xx": "Pa", "sigma_yy": "Pa", "sigma_zz": "Pa", "sigma_xz": "Pa",
          "pressure": "Pa", "sigma_k_xz": "Pa", "wall_tx": "Pa", "wall_tz": "Pa", "wall_sn": "Pa",
          "wall_mu": "1",
@@ -37,8 +37,10 @@ LONG_NAMES = {"X": "horizontal position, silo frame (orifice wall at 0)",
               "Z": "height above the orifice's lower edge",
               "Xhalf": "horizontal position on the half silo", "t": "simulated time",
               "Zrel": "height relative to the mean surface, Z - H(t)",
-              "x": "downslope position along the tilted line"}
-HALF_WIDTH = ("J", "psi", "J_velocity", "psi_velocity")
+              "x": "downslope position along the tilted line",
+              "W_se": "standard error of W (block bootstrap over the steady frames)",
+              "J_se": "standard error of the current J (block bootstrap over the steady frames)"}
+HALF_WIDTH = ("J", "J_se", "psi", "J_velocity", "psi_velocity")
 
 
 class StageInputError(ValueError):

@@ -348,15 +348,21 @@ def fit_run(run_dir, z_min=None) -> dict:
         # the two numbers the layer prediction is judged by, per window: the surface angle
         # and the peak of k(x), model (no fitted parameter when calibrated) against DEM
         k_dem = float(np.nanmax(w["k"])) if np.any(np.isfinite(w["k"])) else float("nan")
+        # and the layer's mean depth over the DEM stations (model at the same stations)
+        h_mod = np.interp(w["x"], dm["x"], dm["h"], left=0.0, right=0.0)
         per.append({"H": float(w["attrs"]["H"]), "angle_dem_deg": math.degrees(float(w["attrs"]["alpha"])),
                     "angle_model_deg": math.degrees(model_surface_angle(m, dm)),
-                    "k_max_dem": k_dem, "k_max_model": float(np.nanmax(k_))})
+                    "k_max_dem": k_dem, "k_max_model": float(np.nanmax(k_)),
+                    "depth_mean_dem": float(np.nanmean(w["h"])), "depth_mean_model": float(np.mean(h_mod))})
     dang = np.array([x["angle_model_deg"] - x["angle_dem_deg"] for x in per])
     kr = np.array([x["k_max_model"] / x["k_max_dem"] for x in per])
     av.update({
         "per_window": per,
         "angle_model_minus_dem_deg": float(np.nanmean(dang)),
         "k_max_model_over_dem": float(np.nanmean(kr)),
+        # the DEM layer's mean depth over the model's, per window (mean over the windows)
+        "depth_dem_over_model": float(np.nanmean([x["depth_mean_dem"] / x["depth_mean_model"]
+                                                  if x["depth_mean_model"] > 0 else np.nan for x in per])),
         # surface angle within 1.5 deg and k_max within 25 % in the mean, over stationary
         # windows only (None: no window is stationary, so no verdict)
         "prediction_matches": (bool(abs(np.nanmean(dang)) <= 1.5 and abs(np.nanmean(kr) - 1) <= 0.25)

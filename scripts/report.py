@@ -250,8 +250,11 @@ def fig_profiles(F, fit, L, K, Q, out_w, out_j):
     xf = np.linspace(-L, 0, 200)
     colors = plt.cm.viridis(np.linspace(0, 0.9, len(idx)))
     fig, ax = plt.subplots(figsize=(4.6, 3.6))
+    # error bars: one bootstrap standard error per cell where fields.h5 has them
+    W_se, J_se = deep.get("W_se"), deep.get("J_se")
     for c, i in zip(colors, idx):
-        ax.plot(X / L, deep["W"][i, :len(X)] * 1e3, "o", color=c, ms=3)
+        ax.errorbar(X / L, deep["W"][i, :len(X)] * 1e3, fmt="o", color=c, ms=3, elinewidth=0.8,
+                    yerr=None if W_se is None else W_se[i, :len(X)] * 1e3)
         ax.plot(xf / L, flow.W(xf, Z[i]) * 1e3, "-", color=c, label=f"Z = {Z[i] * 1e3:.0f} mm")
     ax.set_xlabel(r"$X/L$")
     ax.set_ylabel(r"$W$ (mm/s)")
@@ -260,12 +263,14 @@ def fig_profiles(F, fit, L, K, Q, out_w, out_j):
     save_figure(fig, out_w)
     fig, ax = plt.subplots(figsize=(4.6, 3.6))
     for c, i in zip(colors, idx):
-        ax.plot(X / L, deep["J"][i] / Q, "o", color=c, ms=3)
+        ax.errorbar(X / L, deep["J"][i] / Q, fmt="o", color=c, ms=3, elinewidth=0.8,
+                    yerr=None if J_se is None else J_se[i, :len(X)] / Q)
         ax.plot(xf / L, flow.J(xf, Z[i]) / Q, "-", color=c, label=f"Z = {Z[i] * 1e3:.0f} mm")
     zz = np.array(fit["Z_data"])
     jm, xm = flow.max_current(zz)
     ax.plot(xm / L, jm / Q, "b--", lw=1, label=r"$X_{max}$ (theory)")
-    ax.plot(fit["Xmax_data"], fit["Jmax_data"], "ko", mfc="none", ms=4, label=r"$X_{max}$ (DEM)")
+    ax.errorbar(fit["Xmax_data"], fit["Jmax_data"], yerr=fit["Jmax_se_data"], fmt="ko", mfc="none", ms=4,
+                elinewidth=0.8, label=r"$X_{max}$ (DEM)")
     ax.set_xlabel(r"$X/L$")
     ax.set_ylabel(r"$J/Q$")
     ax.set_title("Horizontal current (fig. 8c)")
@@ -430,10 +435,12 @@ CAPTIONS = {
                    "leaves none.",
     "jmax.png": "Maximum horizontal current J_max/Q against height Z/L: DEM rows (dots) and the "
                 "fitted relation (4.5) (line), from which K is calibrated (paper figure 8a).",
-    "W_profiles.png": "Vertical velocity profiles W(X) at several heights: DEM (dots) against the "
-                      "kinematic model (2.8) with the fitted K (paper figure 8b).",
+    "W_profiles.png": "Vertical velocity profiles W(X) at several heights: DEM (dots, with one "
+                      "block-bootstrap standard error per cell where fields.h5 holds W_se) against "
+                      "the kinematic model (2.8) with the fitted K (paper figure 8b).",
     "J_profiles.png": "Horizontal current profiles J(X)/Q with the locus of the maximum X_max, "
-                      "theory dashed, DEM circles (paper figure 8c).",
+                      "theory dashed, DEM circles (with bootstrap standard errors: of J_max/Q per row, "
+                      "and of J per cell where fields.h5 holds J_se) (paper figure 8c).",
     "streamlines.png": "Streamlines at equal increments of Q/8: composite model (4.6) (top) beside "
                        "the DEM streamfunction by two-way integration (bottom), at successive descent "
                        "windows (paper figure 11).",

@@ -20,6 +20,10 @@ from pathlib import Path
 import numpy as np
 
 from dem_cases.atomic import atomic_write
+from analysis.scoring import RunData, load_theory, score
+from model.calibrate import PAPER_LAMBDA, fit_rows
+from model.theories import SHIPPED
+from scripts.score import _fmt_params
 
 ROOT = Path(__file__).resolve().parent.parent
 PAGE = ROOT / "docs" / "results.md"
@@ -59,16 +63,35 @@ def deep_table(fs) -> list[str]:
     return rows
 
 
+def theory_scores(f) -> list[str]:
+    """The shipped theories scored on one committed run (what `silo-score` prints)."""
+    run = RunData.from_run_dir(ROOT / "reference" / f["case"])
+    out = ["| theory | chi²/dof | NRMS of J | pull trend per 10 mm | parameters |", "| --- | --- | --- | --- | --- |"]
+    for spec in SHIPPED.values():
+        s = score(load_theory(spec), run)
+        par = _fmt_params(s.params)
+        out.append(f"| {s.theory} | {s.chi2_dof:.2f} | {s.nrms_J:.3f} | "
+                   f"{s.pull_trend_per_10mm:+.2f} ± {s.pull_trend_per_10mm_se:.2f} | {par} |")
+    return out + [""]
+
+
 def decisive(fs) -> list[str]:
     out = []
-    for f in fs:
-        e = f.get("estimators") or {}
-        if not e.get("decisive_range"):
-            continue
+    chosen = [f for f in fs if (f.get("estimators") or {}).get("decisive_range")]
+    if not chosen:
+        reach = [f for f in fs if (f.get("estimators") or {}).get("Z_max_over_Z0")]
+        far = max(reach, key=lambda f: f["estimators"]["Z_max_over_Z0"] * f["estimators"]["Zhat_max"])
+        e = far["estimators"]
+        out += ["No committed run reaches Z_max >= 30 Z0 and Z_max K / L² >= 0.1 together, over rows whose "
+                f"current is measured (J_max >= 3 s.e.). The one that reaches furthest is {far['case']}: "
+                f"{e['Z_max_over_Z0']:.1f} Z0 and Z K / L² = {e['Zhat_max']:.2f}.", ""]
+        chosen = [far]
+    for f in chosen:
+        e = f["estimators"]
         up, lo = e["upper"], e["lower"]
         out += [f"### {f['case']}", "",
-                f"Rows from Z = {f['Z_range'][0] * 1e3:.0f} to {f['Z_range'][1] * 1e3:.0f} mm reach "
-                f"{e['Z_max_over_Z0']:.0f} virtual-origin heights (Z0 = {pm(e['Z0'], e['Z0_se'], 1e3, '.1f')} mm) "
+                f"Rows from Z = {f['Z_range'][0] * 1e3:.0f} to {f['Z_range'][1] * 1e3:.0f} mm, with a measured "
+                f"current up to {e['Z_max'] * 1e3:.0f} mm, reach {e['Z_max_over_Z0']:.1f} virtual-origin heights (Z0 = {pm(e['Z0'], e['Z0_se'], 1e3, '.1f')} mm) "
                 f"and Z K / L² = {e['Zhat_max']:.2f}.", "",
                 "| rows | Z (mm) | K origin (mm) | K virtual origin (mm) | Z0 (mm) | difference / its s.e. | "
                 "origin / virtual expected from Z0 |", "| --- | --- | --- | --- | --- | --- | --- |"]
@@ -88,33 +111,123 @@ def decisive(fs) -> list[str]:
                 f"Z0 Σ w Z / Σ w Z²), so the offset explains the difference: "
                 f"{yes(up['offset_explains_difference'])}.",
                 f"- chi²/dof over all rows: {f['K_chi2_dof']:.2f} through the origin, "
-                f"{f['K_virtual_origin_chi2_dof']:.2f} with a virtual origin.", ""]
-    return out or ["No committed run reaches Z_max >= 30 Z0 and Z_max K / L² >= 0.1.", ""]
+                f"{f['K_virtual_origin_chi2_dof']:.2f} with a virtual origin.", "",
+                "The shipped theories on these rows (`silo-score reference/" + f["case"] + "`; chi² of "
+                "J_max/Q itself rather than of its inverse F^-1 as in the fits above, errors from the rows alone, "
+                "without the instrument factor):", "", *theory_scores(f)]
+    return out
+
+
+def _same_but_orifice(f) -> tuple:
+    """What must match for two runs to differ in the orifice only: L, B, D, the grains'
+    material and the contact parameters (the walls' friction among them). The fill and the
+    final height may differ: the K of each is then also compared over the rows both have."""
+    case = json.loads((ROOT / "reference" / f["case"] / "case.json").read_text())["params"]
+    return (round(f["L"], 6), round(f["B"], 6), round(f["D"], 6),
+            json.dumps(case.get("grains", {}), sort_keys=True),
+            json.dumps(case.get("contact", {}), sort_keys=True), case.get("material"))
+
+
+def _common_rows_K(f, lo, hi, virtual_origin):
+    Z = np.asarray(f["Z_data"])
+    m = (Z >= lo) & (Z <= hi)
+    if m.sum() < 4:
+        return None, None
+    r = fit_rows(Z[m], np.asarray(f["Jmax_data"])[m], np.asarray(f["Jmax_se_data"])[m], f["L"],
+                 virtual_origin=virtual_origin)
+    return r["K"], r["K_se"] * f.get("K_stderr_factor", 1.0)
 
 
 def orifice_pairs(fs) -> list[str]:
-    """Runs that differ in b only among L, B, D."""
+    """Runs that differ in b only (same L, B, D, material and contacts)."""
     out = []
-    key = lambda f: (round(f["L"], 6), round(f["B"], 6), round(f["D"], 6))
     groups = {}
     for f in fs:
-        groups.setdefault(key(f), []).append(f)
+        groups.setdefault(_same_but_orifice(f), []).append(f)
     for g in groups.values():
         bs = sorted({round(f["b"], 6) for f in g})
         if len(bs) < 2:
             continue
-        out += ["| run | b/D | b/L | Q meter (mm²/s) | K origin (mm) | K virtual origin (mm) |",
-                "| --- | --- | --- | --- | --- | --- |"]
-        for f in sorted(g, key=lambda f: f["b"]):
+        lo = max(min(f["Z_data"]) for f in g)
+        hi = min(max(f["Z_data"]) for f in g)
+        out += [f"Over each run's own rows, and over the rows they share (Z = {lo * 1e3:.0f}-{hi * 1e3:.0f} mm), "
+                "with the same instrument factor on the errors:", "",
+                "| run | b/D | b/L | Q meter (mm²/s) | rows (mm) | K origin (mm) | K virtual origin (mm) "
+                "| K origin, shared rows | K virtual origin, shared rows |",
+                "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+        for f in sorted(g, key=lambda f: (f["b"], f["case"])):
+            ko = _common_rows_K(f, lo, hi, False)
+            kv = _common_rows_K(f, lo, hi, True)
             out.append(f"| {f['case']} | {f['b'] / f['D']:.0f} | {f['b'] / f['L']:.2f} | {f['Q_meter'] * 1e6:.0f} | "
-                       f"{pm(f['K'], f['K_stderr'], 1e3)} | {pm(f['K_virtual_origin'], f['K_virtual_origin_stderr'], 1e3)} |")
+                       f"{min(f['Z_data']) * 1e3:.0f}-{max(f['Z_data']) * 1e3:.0f} | "
+                       f"{pm(f['K'], f['K_stderr'], 1e3)} | {pm(f['K_virtual_origin'], f['K_virtual_origin_stderr'], 1e3)} | "
+                       f"{pm(*ko, 1e3)} | {pm(*kv, 1e3)} |")
         out.append("")
     return out or ["No committed pair of runs differs in the orifice only.", ""]
+
+
+def _seed_values(f) -> dict:
+    """The quantities compared across realisations: (value, quoted standard error or None)."""
+    q = (f.get("window_stationarity") or {}).get("quantities", {})
+    def win(name, scale=1.0):
+        t = (q.get(name) or {}).get("trend") or {}
+        m, se = t.get("mean"), t.get("mean_se")
+        return (None, None) if m is None else (m * scale, se * scale)
+    return {"K origin (mm)": (f["K"] * 1e3, f["K_stderr"] * 1e3),
+            "K origin, error without the instrument factor (mm)":
+                (f["K"] * 1e3, f["K_stderr"] / f["K_stderr_factor"] * 1e3),
+            "K virtual origin (mm)": (f["K_virtual_origin"] * 1e3, f["K_virtual_origin_stderr"] * 1e3),
+            "K virtual origin, error without the instrument factor (mm)":
+                (f["K_virtual_origin"] * 1e3, f["K_virtual_origin_stderr"] / f["K_stderr_factor"] * 1e3),
+            "lambda (origin)": (f["lambda"], f["lambda_stderr"]),
+            "Q meter (mm²/s)": (f["Q_meter"] * 1e6, None),
+            "surface angle, windows' mean (deg)": win("surface_angle_deg"),
+            "mu_base, windows' mean": win("mu_base"),
+            "k_max, windows' mean (mm²/s)": win("k_max", 1e6)}
+
+
+def seeds(fs) -> list[str]:
+    """Realisations: runs whose case names differ only by a -s<n> suffix (the seed)."""
+    import re
+    groups = {}
+    for f in fs:
+        groups.setdefault(re.sub(r"-s\d+$", "", f["case"]), []).append(f)
+    out = []
+    for base, g in sorted(groups.items()):
+        if len(g) < 2:
+            continue
+        g = sorted(g, key=lambda f: f["case"])
+        vals = [_seed_values(f) for f in g]
+        n = len(g)
+        # the 95 % interval of a standard deviation estimated from n values (n - 1 dof)
+        from scipy.stats import chi2
+        lo, hi = np.sqrt((n - 1) / chi2.ppf(0.975, n - 1)), np.sqrt((n - 1) / chi2.ppf(0.025, n - 1))
+        out += [f"### {base}: {n} realisations", "",
+                f"Everything but the seed identical ({', '.join(f['case'] for f in g)}). The scatter is the "
+                f"sample standard deviation over the {n} runs; from {n} values the true one lies within "
+                f"{lo:.2f}-{hi:.1f} times it (95 %).", "",
+                "| quantity | " + " | ".join(f["case"] for f in g) + " | scatter | mean quoted s.e. | scatter / s.e. |",
+                "| --- |" + " --- |" * (n + 3)]
+        for name in vals[0]:
+            v = [x[name][0] for x in vals]
+            se = [x[name][1] for x in vals]
+            if any(x is None for x in v):
+                continue
+            sd = float(np.std(v, ddof=1))
+            cells = [f"{a:.3f}" + (f" ± {b:.3f}" if b is not None else "") for a, b in zip(v, se)]
+            mse = float(np.mean(se)) if all(x is not None for x in se) else None
+            out.append(f"| {name} | " + " | ".join(cells) + f" | {sd:.3f} | "
+                       + ("-" if mse is None else f"{mse:.3f}") + " | "
+                       + ("-" if not mse else f"{sd / mse:.2f}") + " |")
+        out.append("")
+    return out or ["No committed realisations (cases `<name>-s<n>` beside `<name>`).", ""]
 
 
 def layer_table(fs) -> list[str]:
     rows = ["| run | windows | drawdown (L) | verdict from window | never settle | prediction matches | "
             "closure departing most |", "| --- | --- | --- | --- | --- | --- | --- |"]
+    gaps = ["| run | layer depth, DEM / model | surface angle, model - DEM (deg) | k_max, model / DEM |",
+            "| --- | --- | --- | --- |"]
     for f in fs:
         ws = f.get("window_stationarity")
         if not ws:
@@ -127,6 +240,20 @@ def layer_table(fs) -> list[str]:
                     f"{'-' if ws['verdict_from'] is None else ws['verdict_from']} | "
                     f"{', '.join(ws['never_settle']) or '-'} | {yes(av.get('prediction_matches'))} | "
                     f"{verdict if verdict else 'no verdict (not stationary)'} |")
+        per = av.get("per_window") or []
+        if per and "depth_mean_dem" in per[0]:
+            def span(v, fmt):
+                v = [x for x in v if np.isfinite(x)]
+                return "-" if not v else f"{min(v):{fmt}} to {max(v):{fmt}}"
+            gaps.append(f"| {f['case']} | "
+                        + span([x["depth_mean_dem"] / x["depth_mean_model"] if x["depth_mean_model"] > 0 else np.nan
+                                for x in per], ".2f") + " | "
+                        + span([x["angle_model_deg"] - x["angle_dem_deg"] for x in per], "+.1f") + " | "
+                        + span([x["k_max_model"] / x["k_max_dem"] for x in per], ".2f") + " |")
+    if len(gaps) > 2:
+        rows += ["", "The layer model (the calibrated rheology, no tuning) against the DEM, window by window "
+                 "(the range over the windows; none is a verdict where the table above says the windows "
+                 "are not stationary):", "", *gaps]
     return rows
 
 
@@ -223,6 +350,76 @@ def cluster_table() -> list[str]:
     return rows + [""]
 
 
+def _lam(f, est):
+    if est == "origin":
+        return f["lambda"], f["lambda_stderr"]
+    return f["K_virtual_origin"] / f["B"], f["K_virtual_origin_stderr"] / f["B"]
+
+
+def _line(x, y, se):
+    """Weighted straight line y = a + b x: (a, a_se, b, b_se, chi2/dof)."""
+    x, y, w = np.asarray(x), np.asarray(y), 1 / np.asarray(se) ** 2
+    A = np.column_stack([np.ones_like(x), x])
+    cov = np.linalg.inv(A.T @ (A * w[:, None]))
+    p = cov @ (A.T @ (w * y))
+    dof = max(len(x) - 2, 1)
+    return p[0], np.sqrt(cov[0, 0]), p[1], np.sqrt(cov[1, 1]), float(np.sum(w * (y - A @ p) ** 2) / dof)
+
+
+def headlines(fs) -> list[str]:
+    """The campaign's headline statements evaluated under both estimators, each marked when
+    the two disagree."""
+    import re
+    by = {f["case"]: f for f in fs}
+    rows = []
+    ests = ("origin", "virtual origin")
+    # 1. lambda's trend with the width at B/D = 5 (the width ladder ref-l<L/D>-b5)
+    ladder = sorted((f for f in fs if re.fullmatch(r"ref-l\d+-b5(-tall)?", f["case"])), key=lambda f: f["L"])
+    if len(ladder) >= 3:
+        cells = []
+        for est in ests:
+            lam = [_lam(f, est) for f in ladder]
+            a, a_se, b, b_se, c2 = _line([f["D"] / f["L"] for f in ladder], [l[0] for l in lam], [l[1] for l in lam])
+            trend = abs(b) > 2 * b_se
+            cells.append((trend, f"{'yes' if trend else 'no'}: lambda_inf = {a:.3f} ± {a_se:.3f}, "
+                                 f"slope in D/L {b:+.2f} ± {b_se:.2f} (chi²/dof {c2:.1f})"))
+        rows.append(("lambda changes with L/D at B/D = 5 (" + ", ".join(f["case"] for f in ladder) + ")", cells))
+    # 2. the paper's lambda reached, run by run
+    for f in fs:
+        if f["case"] not in ("ref-l30-b8", "ref-l60-b8", "ref-l30-b10"):
+            continue
+        cells = []
+        for est in ests:
+            l, se = _lam(f, est)
+            ok = abs(l - PAPER_LAMBDA) <= 2 * se
+            cells.append((ok, f"{'yes' if ok else 'no'}: {l:.3f} ± {se:.3f}"))
+        rows.append((f"lambda = {PAPER_LAMBDA} within 2 s.e. in {f['case']} (B/D = {f['B'] / f['D']:.0f}, "
+                     f"inside the paper's range)", cells))
+    # 3. the side-wall control
+    if "ref-l30-b5" in by and "ref-l30-b5-sw0" in by:
+        cells = []
+        for est in ests:
+            l, se = _lam(by["ref-l30-b5-sw0"], est)
+            l0, se0 = _lam(by["ref-l30-b5"], est)
+            ok = abs(l - PAPER_LAMBDA) <= 2 * se
+            cells.append((ok, f"{'yes' if ok else 'no'}: {l:.3f} ± {se:.3f} against {l0:.3f} ± {se0:.3f} "
+                              "with friction"))
+        rows.append(("frictionless side walls bring lambda to the paper's (ref-l30-b5-sw0)", cells))
+    # 4. one K over all rows (the halves agree)
+    n_agree = {est: [] for est in ests}
+    for f in fs:
+        e = f.get("estimators") or {}
+        n_agree["origin"].append(bool(f.get("halves_agree")))
+        n_agree["virtual origin"].append(bool(e.get("virtual_origin_halves_agree")))
+    cells = [(sum(v) == len(v), f"halves agree in {sum(v)} of {len(v)} runs") for v in n_agree.values()]
+    rows.append(("one K describes all of a run's rows (lower and upper halves agree within 2 s.e.)", cells))
+    out = ["| statement | through the origin | with a virtual origin | changes with the estimator |",
+           "| --- | --- | --- | --- |"]
+    for name, (c0, c1) in rows:
+        out.append(f"| {name} | {c0[1]} | {c1[1]} | {'**yes**' if c0[0] != c1[0] else 'no'} |")
+    return out + [""]
+
+
 def page() -> str:
     fs = fits()
     lines = ["# Results of the reference campaign", "",
@@ -234,7 +431,9 @@ def page() -> str:
              "above Z0; the columns say how far each run's rows reach, and whether the difference "
              "between the estimators over the upper half of the rows is the one the offset Z0 predicts.",
              "", *deep_table(fs), "",
+             "## The headlines under both estimators", "", *headlines(fs),
              "## The decisive range", "", *decisive(fs),
+             "## Realisations (seeds)", "", *seeds(fs),
              "## K against the discharge (orifice pairs)", "", *orifice_pairs(fs),
              "## The layer's closures across the descent windows", "",
              "Each closure (basal friction, the walls' share and mobilised friction, the momentum-flux "

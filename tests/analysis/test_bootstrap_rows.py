@@ -38,8 +38,8 @@ def test_row_errors_are_the_standard_error_of_a_mean_of_blocks(rng):
     g, blocks = blocks_with_known_spread(rng)
     nb = len(blocks)
     per = [_row_flux_current(b, g, c0, True) for b in blocks]
-    Qb = np.array([q for q, _ in per])          # blocks x rows
-    Jb = np.array([j for _, j in per])
+    Qb = np.array([p[0] for p in per])          # blocks x rows
+    Jb = np.array([p[1] for p in per])
     res = bootstrap_rows(blocks, g, c0, True, None)
     rows = np.isfinite(res["Q_row_se"])
     assert rows.sum() >= 10
@@ -53,3 +53,24 @@ def test_row_errors_are_the_standard_error_of_a_mean_of_blocks(rng):
     boot = res["jmax_over_Q_boot"].astype(float)
     np.testing.assert_allclose(np.nanstd(boot, axis=1, ddof=1)[rows], res["jmax_over_Q_se"][rows],
                                rtol=1e-6)
+
+
+def test_cell_errors_of_W_and_J_are_the_standard_error_of_a_mean_of_blocks(rng):
+    """Every block holds the same grain volume in each cell, so a resample's cell W is the
+    n_b-weighted mean of the blocks' W_b, and its current J (linear in the flux) the
+    n_b-weighted mean of the J_b: both spread as the population standard deviation over
+    the blocks divided by sqrt(nb). Tolerance 12 %, as above (300 resamples)."""
+    g, blocks = blocks_with_known_spread(rng)
+    nb = len(blocks)
+    per = [_row_flux_current(b, g, c0, True) for b in blocks]
+    Wb = np.array([p[2] for p in per])          # blocks x rows x columns
+    Jb = np.array([p[3] for p in per])
+    res = bootstrap_rows(blocks, g, c0, True, None)
+    want_w = Wb.std(axis=0, ddof=0) / np.sqrt(nb)
+    want_j = Jb.std(axis=0, ddof=0) / np.sqrt(nb)
+    assert res["W_se"].shape == Wb.shape[1:] and np.isfinite(res["W_se"]).all()
+    np.testing.assert_allclose(res["W_se"], want_w, rtol=0.12)
+    # J vanishes at the closed wall X = -L, and its error with it: compare elsewhere
+    live = want_j > 1e-3 * want_j.max()
+    assert live.sum() > 0.5 * live.size
+    np.testing.assert_allclose(res["J_se"][live], want_j[live], rtol=0.12)
