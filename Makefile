@@ -17,7 +17,7 @@ ANALYSIS_SRC := $(wildcard analysis/*.py)
 RENDER_SRC   := dem_cases/case.py dem_cases/render.py dem_cases/template/in.silo.tmpl
 CALIBRATIONS := $(wildcard dem_cases/calibration/*.json)
 
-.PHONY: help deps liggghts venv demo run render plateau estimate publish refit-reference reference reference-campaign reference-versions results-page decomposition crossings coarse-grain fit report campaign calibrate test test-slurm bench figures clean-case
+.PHONY: help deps liggghts venv demo run render plateau estimate publish refit-reference reference reference-campaign screenshots reference-versions results-page decomposition crossings coarse-grain fit report campaign calibrate test test-slurm bench figures clean-case
 # The stages' outputs are never deleted as intermediates, yet a missing one is rebuilt: the
 # case's own are named explicitly below (render ... plateau), which keeps them out of make's
 # intermediate class; .PRECIOUS keeps the other cases' (a campaign's) after the build.
@@ -41,6 +41,7 @@ help:  ## list the targets
 	@echo "make reference-campaign   every ref-* case from scratch (estimates first), published, then the report"
 	@echo "make test-slurm           the Slurm array path against a real single-node Slurm (~3 min)"
 	@echo "make bench                benchmarks (speed-ups and throughputs measured in one run)"
+	@echo "make screenshots          the reference reports rendered in headless Chromium (reports/screenshots/)"
 	@echo "make figures              model figures (paper figures 2 and 4) in reports/model/"
 	@echo "make calibrate            mu(I) calibration of the material (writes dem_cases/calibration/glass.json)"
 	@echo "cases: $(CASES)"
@@ -181,6 +182,21 @@ test-slurm: deps
 
 bench: deps
 	$(PY) scripts/bench.py
+
+# every committed reference report and the reference campaign's page rendered in headless
+# Chromium (Debian chromium, installed when missing) as PNG under reports/screenshots/
+screenshots: reports/reference/index.html | $(VENV)/.installed
+	@command -v chromium >/dev/null 2>&1 || { \
+	  if [ "$$(id -u)" = 0 ]; then \
+	    echo "installing the Debian package chromium"; \
+	    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null; \
+	  else \
+	    echo "error: chromium is missing: sudo apt-get install chromium" >&2; exit 1; \
+	  fi; }
+	$(PY) scripts/screenshots.py reports/reference/index.html $(foreach d,$(REFERENCE),$(d)/report/index.html) -o reports/screenshots
+
+reports/reference/index.html: $(foreach d,$(REFERENCE),$(d)/fit.json) scripts/campaign.py scripts/ladder.py scripts/silo_io.py | $(VENV)/.installed
+	$(PY) scripts/campaign.py $(REFERENCE) -o reports/reference
 
 figures: venv
 	$(PY) scripts/model_figures.py reports/model

@@ -110,6 +110,24 @@ class QuantityStationarity:
         return d
 
 
+# plain names of the descent-window quantities tested for stationarity (keys of
+# windows_stationarity's "quantities"), for reports and the results page
+WINDOW_QUANTITY_NAMES = {
+    "surface_angle_deg": "surface angle",
+    "layer_depth_over_D": "layer depth",
+    "k_max": "peak kinetic energy k_max",
+    "mu_base": "basal friction",
+    "wall_share": "walls' share of the slope",
+    "wall_mu_mobilised": "mobilised wall friction",
+    "flux_share": "momentum-flux share",
+}
+
+
+def quantity_names(keys) -> str:
+    """The quantities ``keys`` in plain words, comma-separated (unknown keys as they are)."""
+    return ", ".join(WINDOW_QUANTITY_NAMES.get(k, k) for k in keys)
+
+
 def quantity_stationarity(name, drawdown_L, values, values_se=None) -> QuantityStationarity:
     x, y = np.asarray(drawdown_L, float), np.asarray(values, float)
     t = linear_trend(x, y, values_se)

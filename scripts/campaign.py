@@ -91,7 +91,7 @@ def verdicts(run_dirs, fits, tmp):
                 ex = ladder.lambda_extrapolation(LD[sel][ok], lam[ok], lam_se[ok])
                 res[name]["extrapolation"] = ex
                 ax.plot(xx, ex["lambda_inf"] + ex["a"] / xx, st[0] + "-", lw=0.8,
-                        label=f"{ex['lambda_inf']:.3f} + {ex['a']:.2f} D/L")
+                        label=f"{ex['lambda_inf']:.3f} {'-' if ex['a'] < 0 else '+'} {abs(ex['a']):.2f} D/L")
                 res[name]["L_over_D_within_paper_2se"] = _within_paper_2se(LD[sel][ok], lam[ok], lam_se[ok])
         # the other gaps with two widths or more: the same fit, drawn beside the ladder
         others = {}
@@ -110,7 +110,7 @@ def verdicts(run_dirs, fits, tmp):
             ax.errorbar(LD[g] - 0.6, lam, yerr=lam_se, fmt="^", color=c, ms=4, capsize=2,
                         label=f"DEM, B/D = {bd:g}, K origin")
             ax.plot(xx, ex["lambda_inf"] + ex["a"] / xx, ":", color=c, lw=0.8,
-                    label=f"{ex['lambda_inf']:.3f} + {ex['a']:.2f} D/L")
+                    label=f"{ex['lambda_inf']:.3f} {'-' if ex['a'] < 0 else '+'} {abs(ex['a']):.2f} D/L")
         if others:
             res["other_gaps"] = others
         ax.axhline(PAPER_LAMBDA, color="b", ls="--", lw=0.8, label=f"paper, {PAPER_LAMBDA} (L/D = 79-120)")
@@ -131,8 +131,11 @@ def verdicts(run_dirs, fits, tmp):
                 dev = (ex["lambda_inf"] - PAPER_LAMBDA) / ex["lambda_inf_stderr"]
                 txt.append(f"K {name}: lambda_inf = {_fmt(ex['lambda_inf'], ex['lambda_inf_stderr'])} "
                            f"({dev:+.1f} standard errors from the paper's {PAPER_LAMBDA}; chi^2/dof "
-                           f"{ex['chi2_dof']:.1f}); runs within 2 standard errors of {PAPER_LAMBDA} at L/D = "
-                           f"{', '.join(f'{x:.0f}' for x in res[name]['L_over_D_within_paper_2se']) or 'none'}")
+                           f"{ex['chi2_dof']:.1f}); "
+                           + (f"runs within 2 standard errors of {PAPER_LAMBDA} at L/D = "
+                              + ", ".join(f"{x:.0f}" for x in res[name]["L_over_D_within_paper_2se"])
+                              if res[name]["L_over_D_within_paper_2se"] else
+                              f"no run within 2 standard errors of {PAPER_LAMBDA}"))
         for bd, o in others.items():
             ex = o["extrapolation"]
             txt.append(f"B/D = {bd} ({', '.join(o['cases'])}): lambda = "
@@ -529,15 +532,17 @@ def main(argv=None):
     # figure 10: collapse with H^
     fig, grid = plt.subplots(2, 2, figsize=(8, 6.4), layout="constrained")
     axes = grid[0]
-    for f in fits:
+    # one colour and marker per run (ten colours repeat beyond ten runs; markers tell them apart)
+    styles = [(plt.cm.tab10(i % 10), "os^D"[(i // 10) % 4]) for i in range(len(fits))]
+    for f, (col, mk) in zip(fits, styles):
         Hh = np.array(f["Z_data"]) * f["B"] / f["L"] ** 2
-        axes[0].plot(Hh, f["Jmax_data"], "o", ms=2.5, label=f["case"])
-        axes[1].plot(Hh, f["Xmax_data"], "o", ms=2.5)
+        axes[0].plot(Hh, f["Jmax_data"], mk, color=col, ms=2.5, label=f["case"])
+        axes[1].plot(Hh, f["Xmax_data"], mk, color=col, ms=2.5)
         # against each run's own Z^ = (Z - Z0) K / L^2 (virtual origin): H^ assumes K = lambda B
         # for every run, so runs of other K / B (other B/D) form strands above
         zh = (np.array(f["Z_data"]) - f["Z0"]) * f["K_virtual_origin"] / f["L"] ** 2
-        grid[1][0].plot(zh, f["Jmax_data"], "o", ms=2.5)
-        grid[1][1].plot(zh, f["Xmax_data"], "o", ms=2.5)
+        grid[1][0].plot(zh, f["Jmax_data"], mk, color=col, ms=2.5)
+        grid[1][1].plot(zh, f["Xmax_data"], mk, color=col, ms=2.5)
     zz = np.linspace(1e-3, 0.35, 200)
     jz, xz = kinematic.max_current(zz)
     for ax, v in ((grid[1][0], jz), (grid[1][1], xz)):
@@ -636,7 +641,8 @@ def main(argv=None):
                      for n, c in figs)
     verdicts_top = "".join(f"<li>{html.escape(v)}</li>" for v in campaign_verdicts(fits))
     page = f"""<!doctype html><html><head><meta charset="utf-8"><title>Campaign</title>
-<style>body{{font-family:sans-serif;max-width:1100px;margin:auto}} td,th{{padding:2px 8px;text-align:right}}
+<style>body{{font-family:sans-serif;max-width:1100px;margin:auto}} td,th{{padding:2px 8px;text-align:right;white-space:nowrap}}
+table{{display:block;overflow-x:auto;max-width:100%}}
 img{{max-width:100%}}</style></head><body>
 <h1>Campaign: {len(fits)} DEM runs against the kinematic model</h1>
 <h2>Verdicts</h2><ul>{verdicts_top}</ul>

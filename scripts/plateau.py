@@ -1,4 +1,4 @@
-"""Kernel-width plateau of one run: runs/<case>/plateau.json and plateau.png
+"""Kernel-width plateau of one run: runs/<case>/plateau.json (the report draws its figure)
 
     python scripts/plateau.py runs/<case> [--widths 0.25 0.5 1.0]
 
@@ -17,16 +17,12 @@ import sys
 import tempfile
 from pathlib import Path
 
-import matplotlib
+import numpy as np
 
-matplotlib.use("agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-from analysis import coarse_grain as cg  # noqa: E402
-from analysis import dumps as dmp  # noqa: E402
-from scripts.fit import deep_verdict, row_current  # noqa: E402
-from scripts.silo_io import atomic_json, save_figure  # noqa: E402
+from analysis import coarse_grain as cg
+from analysis import dumps as dmp
+from scripts.fit import deep_verdict, row_current
+from scripts.silo_io import atomic_json
 
 WIDTHS = (0.25, 0.5, 1.0)
 
@@ -66,31 +62,6 @@ def plateau(run_dir: Path, widths=WIDTHS, quiet=True) -> dict:
     return out
 
 
-def figure(res: dict, path: Path):
-    w = np.array([f["width_over_D"] for f in res["fits"]])
-    # constrained layout keeps each panel's label clear of its neighbour's tick labels
-    fig, axes = plt.subplots(1, 3, figsize=(10.5, 3.3), layout="constrained")
-    for key, st, lab in (("K", "ko-", "through the origin"), ("K_virtual_origin", "gs--", "virtual origin")):
-        axes[0].errorbar(w, [f[key] * 1e3 for f in res["fits"]],
-                         yerr=[f[key + "_stderr"] * 1e3 for f in res["fits"]], fmt=st, ms=4, capsize=2,
-                         label=lab)
-    axes[0].set_ylabel("K (mm)")
-    axes[0].legend(fontsize=7)
-    axes[1].plot(w, [f["Q_ratio"] for f in res["fits"]], "ko-", ms=4)
-    axes[1].axhline(1, color="0.5", lw=0.8)
-    axes[1].set_ylabel("Q (solid flux) / Q (meter)")
-    axes[1].ticklabel_format(axis="y", useOffset=False)
-    for i, z in enumerate(res["heights"]):
-        axes[2].plot(w, [f["Jmax_over_Q_at"][i] for f in res["fits"]], "o-", ms=4, label=f"Z = {z * 1e3:.0f} mm")
-    axes[2].set_ylabel("J_max / Q_row")
-    axes[2].legend(fontsize=7)
-    for ax in axes:
-        ax.set_xlabel("Gaussian width / D")
-        ax.set_xscale("log", base=2)
-    fig.suptitle(f"{res['case']}: results against the coarse-graining width (cell D)", fontsize=9)
-    save_figure(fig, path)
-
-
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("run_dir")
@@ -106,7 +77,6 @@ def main(argv=None):
         res = plateau(run_dir, a.widths, quiet=False)
     except (ValueError, dmp.DumpError) as exc:
         sys.exit(f"error: {exc}")
-    figure(res, run_dir / "plateau.png")
     atomic_json(run_dir / "plateau.json", res)
     print(f"[plateau] {res['case']}: K = " + ", ".join(
         f"{f['K'] * 1e3:.3f} +- {f['K_stderr'] * 1e3:.3f} mm (w = {f['width_over_D']:g} D)" for f in res["fits"])

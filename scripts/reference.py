@@ -19,7 +19,7 @@ from dem_cases.atomic import atomic_write
 from scripts.silo_io import ROOT, command_line, load_fields
 
 FILES = ("case.json", "fields.h5", "fit.json", "run.json", "fill.json", "outflow.txt")
-OPTIONAL = ("plateau.json", "plateau.png",   # the kernel-width plateau, when made
+OPTIONAL = ("plateau.json",   # the kernel-width plateau, when made (the report draws its figure)
             "crossings.json", "crossings.png",   # the instrument-free discharge, when made
             "decomposition.json", "decomposition.png")   # the load balance of processor grids
 

@@ -26,7 +26,7 @@ from scripts.silo_io import (atomic_json, command_line, layer_cells, load_fit, l
                               replace_dir, save_figure, wall_slip_speed, windows)
 
 from model import avalanche, calibrate, kinematic  # noqa: E402
-from analysis import fields as afields  # noqa: E402
+from analysis import fields as afields, stationarity  # noqa: E402
 
 plt.rcParams.update({"figure.dpi": 110, "font.size": 9, "axes.grid": True, "grid.alpha": 0.3})
 
@@ -68,7 +68,8 @@ def fig_layer_momentum(fit, out):
     against the model's."""
     lm = fit["layer_momentum"]
     per = lm["windows"]
-    fig, (ax, bx) = plt.subplots(1, 2, figsize=(9.5, 3.8))
+    # legends below the panels, where they cover no bar or line
+    fig, (ax, bx) = plt.subplots(1, 2, figsize=(9.5, 4.8), layout="constrained")
     i = np.arange(len(per))
     base = np.array([p["base_share"] for p in per])
     wall = np.array([p["wall_share"] for p in per])
@@ -91,7 +92,7 @@ def fig_layer_momentum(fit, out):
     ax.set_xticks(i, [f"w{p['window']}" for p in per])
     ax.set_ylabel("share of the slope (per unit overburden)")
     ax.set_title("Layer momentum: DEM (solid) vs model closures (hatched)")
-    ax.legend(fontsize=6, loc="upper left")
+    ax.legend(fontsize=6, loc="upper center", bbox_to_anchor=(0.5, -0.1), ncol=3)
     for key, lab, ref, c in (("mu_base", "basal friction -T_b / sigma_nn", lm["mu0_model"], "tab:brown"),
                              ("wall_mu_mobilised", "wall friction along the slope", lm["mu_w_model"], "tab:blue"),
                              ("wall_normal_ratio", "wall normal stress / overburden", 1.0, "tab:purple"),
@@ -101,7 +102,7 @@ def fig_layer_momentum(fit, out):
     bx.set_xticks(i, [f"w{p['window']}" for p in per])
     bx.set_ylabel("measured (dashed: model)")
     bx.set_title("Each closure on its own")
-    bx.legend(fontsize=6)
+    bx.legend(fontsize=6, loc="upper center", bbox_to_anchor=(0.5, -0.1), ncol=2)
     save_figure(fig, out)
 
 
@@ -288,7 +289,8 @@ def fig_streamlines(F, fit, av, out):
     L, Q = fit["L"], fit["Q"]
     Xg, Zr = F["surface"]["X"], F["surface"]["Zrel"]
     n = len(wins)
-    fig, axes = plt.subplots(2, n, figsize=(2.2 * n + 0.5, 6.0), squeeze=False)
+    fig, axes = plt.subplots(2, n, figsize=(2.2 * n + 0.5, 6.0), squeeze=False, sharey="row",
+                             layout="constrained")
     m = _model(fit, av) if av.get("status") == "ok" else None
     levels = np.linspace(-Q, 0, 9)[1:-1]   # 1/8 of the outflow per streamtube (fig. 11)
     for j, w in enumerate(wins):
@@ -310,6 +312,7 @@ def fig_streamlines(F, fit, av, out):
         for a in axes[:, j]:
             a.set_aspect("equal")
             a.set_xlim(-1, 0)
+            a.set_xticks([-1, -0.5, 0])   # three ticks: neighbouring panels' labels stay apart
             a.set_xlabel(r"$X/L$")
     axes[0, 0].set_ylabel(r"$Z/L$")
     axes[1, 0].set_ylabel(r"$Z/L$")
@@ -322,7 +325,8 @@ def fig_layer_speed(F, fit, av, out):
     L = fit["L"]
     Xg, Zr = F["surface"]["X"], F["surface"]["Zrel"]
     n = len(wins)
-    fig, axes = plt.subplots(2, n, figsize=(2.2 * n + 0.8, 4.6), squeeze=False)
+    fig, axes = plt.subplots(2, n, figsize=(2.2 * n + 0.8, 4.6), squeeze=False, sharey=True,
+                             layout="constrained")
     m = _model(fit, av) if av.get("status") == "ok" else None
     vmax = max(float(np.nanmax(np.where(np.nan_to_num(w["phi"]) > 0.25 * fit["c0"], w["dspeed"], 0)))
                for w in wins) or 1.0
@@ -338,6 +342,7 @@ def fig_layer_speed(F, fit, av, out):
         axes[0, j].set_title(f"model u, H = {H * 1e3:.0f} mm", fontsize=7)
         for a in axes[:, j]:
             a.set_aspect("equal")
+            a.set_xticks([-1, -0.5, 0])
             a.set_xlabel(r"$X/L$")
     axes[0, 0].set_ylabel(r"$(Z - H)/L$")
     axes[1, 0].set_ylabel(r"$(Z - H)/L$")
@@ -423,7 +428,8 @@ CAPTIONS = {
     "wall_friction.png": "Mobilised friction of the front and back walls, |tau_w| / sigma_n per "
                          "cell from the wall forces on the grains, against the grains' speed at the "
                          "walls: the deep flow (grey) and the avalanching layer of each descent window; "
-                         "the dashed line is the contact friction the layer model assumes.",
+                         "the dashed line is the sphere-wall contact coefficient of the DEM, the "
+                         "dotted one the mu_w the layer model uses (from the confined chute).",
     "plateau.png": "The run coarse-grained again at Gaussian widths D/4, D/2 and D (cell D): K "
                    "through the origin and with a virtual origin, the solid-flux Q over the meter, "
                    "and J_max/Q_row at three heights of the rows used. A result of the flow, not of "
@@ -453,6 +459,32 @@ CAPTIONS = {
 }
 
 
+def fig_plateau(res: dict, path: Path):
+    """K, Q and J_max/Q against the Gaussian width, from plateau.json (scripts/plateau.py)."""
+    w = np.array([f["width_over_D"] for f in res["fits"]])
+    # constrained layout keeps each panel's label clear of its neighbour's tick labels
+    fig, axes = plt.subplots(1, 3, figsize=(10.5, 3.3), layout="constrained")
+    for key, st, lab in (("K", "ko-", "through the origin"), ("K_virtual_origin", "gs--", "virtual origin")):
+        axes[0].errorbar(w, [f[key] * 1e3 for f in res["fits"]],
+                         yerr=[f[key + "_stderr"] * 1e3 for f in res["fits"]], fmt=st, ms=4, capsize=2,
+                         label=lab)
+    axes[0].set_ylabel("K (mm)")
+    axes[0].legend(fontsize=7)
+    axes[1].plot(w, [f["Q_ratio"] for f in res["fits"]], "ko-", ms=4)
+    axes[1].axhline(1, color="0.5", lw=0.8)
+    axes[1].set_ylabel("Q (solid flux) / Q (meter)")
+    axes[1].ticklabel_format(axis="y", useOffset=False)
+    for i, z in enumerate(res["heights"]):
+        axes[2].plot(w, [f["Jmax_over_Q_at"][i] for f in res["fits"]], "o-", ms=4, label=f"Z = {z * 1e3:.0f} mm")
+    axes[2].set_ylabel("J_max / Q_row")
+    axes[2].legend(fontsize=7)
+    for ax in axes:
+        ax.set_xlabel("Gaussian width / D")
+        ax.set_xscale("log", base=2)
+    fig.suptitle(f"{res['case']}: results against the coarse-graining width (cell D)", fontsize=9)
+    save_figure(fig, path)
+
+
 def _wall_row(wf):
     if not wf:
         return "no stress output (case option output.stresses)"
@@ -461,7 +493,7 @@ def _wall_row(wf):
         q = wf.get(k)
         if q:
             parts.append(f"{lab} {q['median']:.3f} ({q['q1']:.3f}-{q['q3']:.3f}, {q['cells']} cells)")
-    return "; ".join(parts) + f"; assumed {wf['assumed']:.3f}"
+    return "; ".join(parts) + f"; sphere-wall contact coefficient {wf['assumed']:.3f}"
 
 
 def verdict_lines(fit) -> list[str]:
@@ -491,7 +523,7 @@ def verdict_lines(fit) -> list[str]:
         if ws["verdict_from"] is None:
             out.append(f"Layer: no verdict. Within the drawdown reached ({ws['drawdown_L'][0]:.2f}-"
                        f"{ws['drawdown_L'][-1]:.2f} L) these still trend with the drawdown: "
-                       f"{', '.join(ws['never_settle'])}; no closure is called failed.")
+                       f"{stationarity.quantity_names(ws['never_settle'])}; no closure is called failed.")
         else:
             pm = av.get("prediction_matches")
             out.append(f"Layer (stationary windows from {ws['drawdown_L'][ws['verdict_from']]:.2f} L): the "
@@ -567,11 +599,12 @@ def write_index(out_dir, fit, figs):
         ]
         st = av.get("stationarity")
         if st:
-            rows.append(("descent windows: surface angles (deg), stationarity",
+            rows.append(("descent windows: surface angles (deg); the angle alone (every closure's "
+                         "stationarity: the verdicts)",
                          ", ".join(f"{a:.1f}" for a in st["angles_deg"]) + "; " +
-                         (f"stationary (within {st['tolerance_deg']} deg of their median) from window "
-                          f"{st['first']}: {av['windows_used']} used" if st["stationary"] else
-                          "NOT stationary: the surface still turns; all windows used")))
+                         (f"the angle within {st['tolerance_deg']} deg of their median from window "
+                          f"{st['first']}: {av['windows_used']} used for the profiles" if st["stationary"] else
+                          "the surface still turns; all windows used for the profiles")))
         if "layer_depth_over_D" in av:
             rows.append(("layer depth in grains (mean h / D of the windows used)", f"{av['layer_depth_over_D']:.1f}"))
         if "chi_predicted" in av:
@@ -643,10 +676,10 @@ def report(run_dir):
     if fit.get("layer_rheology"):
         summary["layer_rheology_by_I"] = fit["layer_rheology"]["by_I"]
     plateau = run_dir / "plateau.json"
-    if plateau.is_file() and (run_dir / "plateau.png").is_file():
-        shutil.copy(run_dir / "plateau.png", out / "plateau.png")
-        figs.append("plateau.png")
+    if plateau.is_file():
         pl = load_json_output(plateau)
+        fig_plateau(pl, out / "plateau.png")
+        figs.append("plateau.png")
         summary["plateau_K_spread"] = pl["K_spread"]
         summary["plateau"] = pl["fits"]
     atomic_json(out / "summary.json", summary)

@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from dem_cases.atomic import atomic_write
+from analysis import stationarity
 from analysis.scoring import RunData, load_theory, score
 from model.calibrate import PAPER_LAMBDA, fit_rows
 from model.theories import SHIPPED
@@ -238,7 +239,7 @@ def layer_table(fs) -> list[str]:
         verdict = lm.get("closure_verdict")
         rows.append(f"| {f['case']} | {len(dd)} | {dd[0]:.2f}-{dd[-1]:.2f} | "
                     f"{'-' if ws['verdict_from'] is None else ws['verdict_from']} | "
-                    f"{', '.join(ws['never_settle']) or '-'} | {yes(av.get('prediction_matches'))} | "
+                    f"{stationarity.quantity_names(ws['never_settle']) or '-'} | {yes(av.get('prediction_matches'))} | "
                     f"{verdict if verdict else 'no verdict (not stationary)'} |")
         per = av.get("per_window") or []
         if per and "depth_mean_dem" in per[0]:
