@@ -378,7 +378,7 @@ def fig_qk(F, fit, av, out):
             axes[0].plot(d["x"] * 1e3, d["q"] * 1e6, "-", color=c, label=f"H = {H * 1e3:.0f} mm")
             axes[1].plot(d["x"] * 1e3, d["k"] * 1e6, "-", color=c)
     axes[0].set_ylabel(r"$q$ (mm$^2$/s)")
-    axes[1].set_ylabel(r"$k$ (mm$^3$/s$^2$)")
+    axes[1].set_ylabel(r"$k$ ($10^{-6}$ m$^3$/s$^2$)")   # k = int u^2/2 dz, stored in m^3/s^2
     for a in axes:
         a.set_xlabel("x downslope (mm)")
     axes[0].legend(fontsize=7)

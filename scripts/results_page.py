@@ -184,7 +184,7 @@ def _seed_values(f) -> dict:
             "Q meter (mm²/s)": (f["Q_meter"] * 1e6, None),
             "surface angle, windows' mean (deg)": win("surface_angle_deg"),
             "mu_base, windows' mean": win("mu_base"),
-            "k_max, windows' mean (mm²/s)": win("k_max", 1e6)}
+            "k_max, windows' mean (10⁻⁶ m³/s²)": win("k_max", 1e6)}
 
 
 def seeds(fs) -> list[str]:
@@ -220,6 +220,19 @@ def seeds(fs) -> list[str]:
             out.append(f"| {name} | " + " | ".join(cells) + f" | {sd:.3f} | "
                        + ("-" if mse is None else f"{mse:.3f}") + " | "
                        + ("-" if not mse else f"{sd / mse:.2f}") + " |")
+        out.append("")
+        # the instrument factor measured: the realisations' scatter of K over the bootstrap
+        # error before the factor is applied (the factor the fit multiplies in)
+        fac = g[0]["K_stderr_factor"]
+        for label, key in (("through the origin", "K origin, error without the instrument factor (mm)"),
+                           ("with a virtual origin", "K virtual origin, error without the instrument factor (mm)")):
+            v = [x[key][0] for x in vals]
+            r = float(np.std(v, ddof=1)) / float(np.mean([x[key][1] for x in vals]))
+            out.append(f"- Error factor measured from the realisations, K {label}: scatter / unfactored "
+                       f"standard error = {r:.2f} (95 %: {r * lo:.2f}-{r * hi:.2f}); the fit applies "
+                       f"{fac:g}: " + ("consistent." if r * lo <= fac <= r * hi else
+                                       ("the applied factor is too large." if fac > r * hi else
+                                        "the applied factor is too small.")))
         out.append("")
     return out or ["No committed realisations (cases `<name>-s<n>` beside `<name>`).", ""]
 

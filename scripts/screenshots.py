@@ -68,6 +68,18 @@ def check_page(page: Path) -> _Scan:
     return scan
 
 
+# a closed network: without these, Chromium's background connections are refused many at a
+# time and slow every start; each start gets an empty profile (--user-data-dir)
+QUIET = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+         "--disable-background-networking", "--disable-component-update", "--disable-sync"]
+
+
+def _run(exe, args, timeout):
+    with tempfile.TemporaryDirectory() as profile:
+        return subprocess.run([exe, *QUIET, f"--user-data-dir={profile}", *args],
+                              capture_output=True, text=True, timeout=timeout)
+
+
 def chromium() -> str:
     exe = shutil.which("chromium") or shutil.which("chromium-browser")
     if not exe:
@@ -89,10 +101,8 @@ def page_height(exe: str, page: Path) -> int:
     with tempfile.TemporaryDirectory() as tmp:
         probe = Path(tmp) / "probe.html"
         probe.write_text(text)
-        out = subprocess.run([exe, "--headless", "--no-sandbox", "--disable-gpu",
-                              f"--window-size={WIDTH},{FIRST_SCREEN}", "--virtual-time-budget=5000",
-                              "--dump-dom", probe.as_uri()],
-                             capture_output=True, text=True, timeout=120).stdout
+        out = _run(exe, [f"--window-size={WIDTH},{FIRST_SCREEN}", "--virtual-time-budget=5000",
+                         "--dump-dom", probe.as_uri()], timeout=120).stdout
     i = out.find("<title>H=")
     if i < 0:
         return MAX_HEIGHT
@@ -103,10 +113,8 @@ def render(exe: str, page: Path, out_png: Path, height: int) -> None:
     out_png.parent.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(dir=out_png.parent) as tmp:
         tmp_png = Path(tmp) / "shot.png"
-        r = subprocess.run([exe, "--headless", "--no-sandbox", "--disable-gpu", "--hide-scrollbars",
-                            f"--window-size={WIDTH},{height}", "--virtual-time-budget=5000",
-                            f"--screenshot={tmp_png}", page.resolve().as_uri()],
-                           capture_output=True, text=True, timeout=180)
+        r = _run(exe, ["--hide-scrollbars", f"--window-size={WIDTH},{height}", "--virtual-time-budget=5000",
+                       f"--screenshot={tmp_png}", page.resolve().as_uri()], timeout=180)
         if not tmp_png.is_file():
             raise PageError(f"{page}: chromium wrote no screenshot (rc {r.returncode}): {r.stderr[-500:]}")
         img = _read_png(tmp_png)
