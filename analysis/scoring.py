@@ -77,6 +77,18 @@ class Score:
         return asdict(self)
 
 
+def format_params(p: dict) -> str:
+    """A theory's fitted parameters with their errors, in mm where they are lengths."""
+    out = []
+    for k, v in p.items():
+        if k.endswith("_se"):
+            continue
+        se = p.get(k + "_se")
+        scale, unit = (1e3, " mm") if k in ("K", "K0", "Z0") else (1e-3, " /mm") if k == "inv_Z1" else (1, "")
+        out.append(f"{k} = {v * scale:.3g}" + (f" ± {se * scale:.2g}" if se is not None else "") + unit)
+    return ", ".join(out)
+
+
 def load_theory(spec: str):
     """A theory object from "package.module:Name" (a class is instantiated without
     arguments, an instance used as it is)."""

@@ -27,20 +27,8 @@ from scripts.silo_io import (ROOT, atomic_json, command_line, layer_cells, load_
 from analysis import fields as fl  # noqa: E402
 from analysis import stationarity  # noqa: E402
 from model import avalanche, calibrate, kinematic, scales  # noqa: E402
-
-
-def row_current(deep, Q):
-    """J_max/Q per row: each row over its own solid-flux discharge (fields.h5 has it since
-    the rows' errors were decoupled), else over the run's Q."""
-    return deep["Jmax_over_Q_row"] if "Jmax_over_Q_row" in deep else deep["Jmax"] / Q
-
-
-def deep_rows(deep, Q, b):
-    W = deep["W"]
-    Z = deep["Z"]
-    j = row_current(deep, Q)
-    full = np.isfinite(W[:, :len(deep["Xhalf"])]).all(axis=1)
-    return full & (Z > 0.5 * b) & (j > 0.02) & (j < 0.98)
+# the deep-flow verdict lives in analysis.deep_flow; its names stay importable from here
+from analysis.deep_flow import deep_rows, deep_verdict, row_current, row_flux_balance  # noqa: E402,F401
 
 
 def layer_model(L, K, Q, B, D, mu_w, mu0, chi):
@@ -141,97 +129,6 @@ def calibrated_mu_w(cal: dict, gap_D: float) -> tuple[float, str]:
         w = min(conf, key=lambda c: abs(math.log(c["gap_D"] / gap_D)))
         return float(w["mu_along"]), f"confined chute at B = {w['gap_D']:g} D"
     return float(cal["mu_w"]), "calibration mu_w"
-
-
-def deep_verdict(deep, Q, L, b, D, z_min=None) -> dict:
-    """The weighted deep-flow fit (model.calibrate.fit_deep_flow) on the rows of fields.h5:
-    solid-flux J_max/Q with its block-bootstrap error, rows above z_min (default
-    model.calibrate.default_z_min(b, D)) seen in at least a quarter of the steady frames."""
-    if "jmax_over_Q_se" not in deep:
-        raise ValueError("fields.h5 has no per-row errors (deep/jmax_over_Q_se): "
-                         "coarse-grain the run again with this version")
-    rule = "given"
-    if z_min is None:
-        z_min, rule = calibrate.default_z_min(b, D), "default max(2 b, 10 D)"
-    # the bootstrap resamples (fields.h5 from before they were stored: errors from the
-    # rows' own errors only, as fit_rows says)
-    args = dict(min_frames=0.25, row_frames=deep.get("row_frames"), boot=deep.get("jmax_over_Q_boot"),
-                se_factor=calibrate.INSTRUMENT_SE_FACTOR)
-    j, se = row_current(deep, Q), deep["jmax_over_Q_se"]
-    try:
-        v = calibrate.fit_deep_flow(deep["Z"], j, se, L, z_min, **args)
-    except ValueError:
-        # a shallow run has too few rows clear of the orifice: lower z_min to the 4th
-        # usable row from the top (never below b/2) and say so; those rows lie in the
-        # orifice's near field, where (4.5) is not meant to hold
-        usable = np.flatnonzero(np.isfinite(j) & np.isfinite(se) & (se > 0) & (j > 0.02) & (j < 0.98)
-                                & (deep["Z"] > 0.5 * b)
-                                & (np.asarray(deep.get("row_frames", np.ones_like(j))) >= 0.25))
-        if len(usable) < 4:
-            raise
-        lowered = float(deep["Z"][usable][-4])
-        rule = (f"lowered from {z_min * 1e3:.1f} mm ({rule}) to {lowered * 1e3:.1f} mm: fewer than "
-                "4 rows above it; the rows used lie in the orifice's near field")
-        z_min = lowered
-        v = calibrate.fit_deep_flow(deep["Z"], j, se, L, z_min, **args)
-    o, vo = v["origin"], v["virtual_origin"]
-    nan = float("nan")
-    rows = v["rows"]
-    out = {"K": o["K"], "K_stderr": o["K_se"], "K_chi2_dof": o["chi2_dof"],
-           "K_stderr_rows": o["K_se_rows"], "K_stderr_bootstrap": o.get("K_se_bootstrap", nan),
-           "K_stderr_factor": v["se_factor"],
-           "K_virtual_origin": vo["K"], "K_virtual_origin_stderr": vo["K_se"],
-           "K_virtual_origin_chi2_dof": vo["chi2_dof"],
-           "Z0": vo["Z0"], "Z0_stderr": vo["Z0_se"],
-           # both estimators on each half of the rows, and whether the rows reach far
-           # enough above the virtual origin for the choice not to matter
-           "estimators": v["estimators"],
-           "K_lower_half": (v["lower"] or {}).get("K", nan), "K_lower_half_stderr": (v["lower"] or {}).get("K_se", nan),
-           "K_upper_half": (v["upper"] or {}).get("K", nan), "K_upper_half_stderr": (v["upper"] or {}).get("K_se", nan),
-           "halves_agree": v["halves_agree"], "halves_differ_by": v["halves_differ_by"],
-           "halves_differ_stderr": v["halves_differ_se"],
-           "residual_trend_per_m": o["residual_trend"], "residual_trend_stderr": o["residual_trend_se"],
-           "residual_trend_flag": v["trend_flag"], "z_min": v["z_min"], "z_min_rule": rule,
-           "rows_used": int(rows.sum()),
-           "fit_rule": "rows with Z >= z_min (default max(2 b, 10 D)), 0.02 < J_max/Q < 0.98, "
-                       "a bootstrap error, seen in >= 25 % of the steady frames; J_max over "
-                       "each row's own solid-flux discharge; weighted by "
-                       "the block-bootstrap errors; K_stderr the larger of the propagated row "
-                       "errors (scaled by sqrt(chi^2/dof) when above 1) and the spread of the "
-                       "fit repeated on each bootstrap resample, times the instrument's measured "
-                       "factor model.calibrate.INSTRUMENT_SE_FACTOR",
-           "local_K": {"Z": v["local"]["Z"].tolist(), "K": v["local"]["K"].tolist(),
-                       "K_se": v["local"]["K_se"].tolist(), "window_rows": v["local"]["window"]}
-           if v["local"] else None,
-           "Z_data": deep["Z"][rows].tolist(), "Jmax_data": j[rows].tolist(),
-           "Jmax_se_data": deep["jmax_over_Q_se"][rows].tolist(),
-           "Xmax_data": (deep["Xmax"][rows] / L).tolist(),
-           "residual_data": o["residual"].tolist(), "residual_se_data": o["residual_se"].tolist()}
-    if "Q_row_over_meter" in deep:
-        r = deep["Q_row_over_meter"][rows]
-        off = np.abs(r - 1) > 0.02
-        out["row_flux_over_meter"] = r.tolist()
-        out["rows_off_meter"] = int(off.sum())
-        out["row_flux_over_meter_range"] = [float(np.nanmin(r)), float(np.nanmax(r))]
-    return out
-
-
-def row_flux_balance(r, se) -> dict:
-    """The solid-flux balance of the fitted rows: each row's discharge over the metered
-    one (r) with its block-bootstrap error (se), combined as the inverse-variance weighted
-    mean, so that rows seen in few frames count little; and the rows more than two of
-    their own standard errors off 1. Rows without a finite positive error are left out.
-    The rows share frames, so their errors are correlated and the mean's standard error
-    (from the weights alone) is a lower bound."""
-    r, se = np.asarray(r, float), np.asarray(se, float)
-    ok = np.isfinite(r) & np.isfinite(se) & (se > 0)
-    if not ok.any():
-        return {}
-    w = 1 / se[ok] ** 2
-    return {"row_flux_over_meter_weighted": float(np.sum(w * r[ok]) / np.sum(w)),
-            "row_flux_over_meter_weighted_stderr": float(np.sqrt(1 / np.sum(w))),
-            "rows_off_meter_2se": int(np.sum(np.abs(r[ok] - 1) > 2 * se[ok])),
-            "rows_with_flux_error": int(ok.sum())}
 
 
 def fit_run(run_dir, z_min=None) -> dict:

@@ -21,7 +21,7 @@ import numpy as np
 
 from analysis import coarse_grain as cg
 from analysis import dumps as dmp
-from scripts.fit import deep_verdict, row_current
+from analysis.deep_flow import deep_verdict, row_current
 from scripts.silo_io import atomic_json
 
 WIDTHS = (0.25, 0.5, 1.0)

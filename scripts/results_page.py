@@ -21,10 +21,9 @@ import numpy as np
 
 from dem_cases.atomic import atomic_write
 from analysis import stationarity
-from analysis.scoring import RunData, load_theory, score
+from analysis.scoring import RunData, format_params, load_theory, score
 from model.calibrate import PAPER_LAMBDA, fit_rows
 from model.theories import SHIPPED
-from scripts.score import _fmt_params
 
 ROOT = Path(__file__).resolve().parent.parent
 PAGE = ROOT / "docs" / "results.md"
@@ -70,7 +69,7 @@ def theory_scores(f) -> list[str]:
     out = ["| theory | chi²/dof | NRMS of J | pull trend per 10 mm | parameters |", "| --- | --- | --- | --- | --- |"]
     for spec in SHIPPED.values():
         s = score(load_theory(spec), run)
-        par = _fmt_params(s.params)
+        par = format_params(s.params)
         out.append(f"| {s.theory} | {s.chi2_dof:.2f} | {s.nrms_J:.3f} | "
                    f"{s.pull_trend_per_10mm:+.2f} ± {s.pull_trend_per_10mm_se:.2f} | {par} |")
     return out + [""]

@@ -13,20 +13,9 @@ import argparse
 import sys
 from pathlib import Path
 
-from analysis.scoring import RunData, load_theory, score
+from analysis.scoring import RunData, format_params, load_theory, score
 from model.theories import SHIPPED
 from scripts.silo_io import ROOT, atomic_json, command_line
-
-
-def _fmt_params(p: dict) -> str:
-    out = []
-    for k, v in p.items():
-        if k.endswith("_se"):
-            continue
-        se = p.get(k + "_se")
-        scale, unit = (1e3, " mm") if k in ("K", "K0", "Z0") else (1e-3, " /mm") if k == "inv_Z1" else (1, "")
-        out.append(f"{k} = {v * scale:.3g}" + (f" ± {se * scale:.2g}" if se is not None else "") + unit)
-    return ", ".join(out)
 
 
 def table(scores) -> str:
@@ -35,7 +24,7 @@ def table(scores) -> str:
     for s in scores:
         w = f"{s.nrms_W:.3f}" if s.nrms_W is not None else "-"
         lines.append(f"{s.case:18s} {s.theory[:58]:58s} {s.rows:4d} {s.chi2_dof:8.2f} {s.nrms_J:7.4f} {w:>7s} "
-                     f"{s.pull_trend_per_10mm:+7.2f} ± {s.pull_trend_per_10mm_se:5.2f}  {_fmt_params(s.params)}")
+                     f"{s.pull_trend_per_10mm:+7.2f} ± {s.pull_trend_per_10mm_se:5.2f}  {format_params(s.params)}")
     return "\n".join(lines)
 
 

@@ -109,7 +109,7 @@ def test_fit_rule_and_bad_rows():
 def test_fit_script_lowers_z_min_for_a_shallow_run_and_says_so():
     """A run whose deep rows stop just above 2 b (the demo: rows to about 22 mm with
     b = 10 mm): the fit uses the 4 highest usable rows and records why."""
-    from scripts.fit import deep_verdict
+    from analysis.deep_flow import deep_verdict
     L, K, b, D = 0.03, 1.7e-3, 0.010, 0.001
     Z = np.arange(0.0055, 0.0225, 0.001)
     j = kinematic.max_current(Z * K / L ** 2)[0]

@@ -43,7 +43,7 @@ def test_calibrated_wall_friction_of_the_nearest_gap():
 
 
 def test_row_flux_balance_weights_rows_by_their_errors():
-    from scripts.fit import row_flux_balance
+    from analysis.deep_flow import row_flux_balance
     # a well-sampled row at 1.00 +- 0.01 and two poorly sampled ones at 0.90 and 1.10 +- 0.1:
     # the inverse-variance mean is (1e4 * 1.0 + 100 * 0.9 + 100 * 1.1) / 10200 = 1 exactly,
     # with the error 1 / sqrt(10200); neither poor row is 2 of its errors off 1
