@@ -20,7 +20,7 @@ def deep_rows(deep, Q, b):
     Z = deep["Z"]
     j = row_current(deep, Q)
     full = np.isfinite(W[:, :len(deep["Xhalf"])]).all(axis=1)
-    return full & (Z > 0.5 * b) & (j > 0.02) & (j < 0.98)
+    return full & (Z > 0.5 * b) & calibrate.usable_current(j)
 
 
 def deep_verdict(deep, Q, L, b, D, z_min=None) -> dict:
@@ -35,7 +35,7 @@ def deep_verdict(deep, Q, L, b, D, z_min=None) -> dict:
         z_min, rule = calibrate.default_z_min(b, D), "default max(2 b, 10 D)"
     # the bootstrap resamples (fields.h5 from before they were stored: errors from the
     # rows' own errors only, as fit_rows says)
-    args = dict(min_frames=0.25, row_frames=deep.get("row_frames"), boot=deep.get("jmax_over_Q_boot"),
+    args = dict(min_frames=calibrate.MIN_FRAME_SHARE, row_frames=deep.get("row_frames"), boot=deep.get("jmax_over_Q_boot"),
                 se_factor=calibrate.INSTRUMENT_SE_FACTOR)
     j, se = row_current(deep, Q), deep["jmax_over_Q_se"]
     try:
@@ -44,9 +44,9 @@ def deep_verdict(deep, Q, L, b, D, z_min=None) -> dict:
         # a shallow run has too few rows clear of the orifice: lower z_min to the 4th
         # usable row from the top (never below b/2) and say so; those rows lie in the
         # orifice's near field, where (4.5) is not meant to hold
-        usable = np.flatnonzero(np.isfinite(j) & np.isfinite(se) & (se > 0) & (j > 0.02) & (j < 0.98)
+        usable = np.flatnonzero(np.isfinite(j) & np.isfinite(se) & (se > 0) & calibrate.usable_current(j)
                                 & (deep["Z"] > 0.5 * b)
-                                & (np.asarray(deep.get("row_frames", np.ones_like(j))) >= 0.25))
+                                & (np.asarray(deep.get("row_frames", np.ones_like(j))) >= calibrate.MIN_FRAME_SHARE))
         if len(usable) < 4:
             raise
         lowered = float(deep["Z"][usable][-4])
@@ -73,8 +73,9 @@ def deep_verdict(deep, Q, L, b, D, z_min=None) -> dict:
            "residual_trend_per_m": o["residual_trend"], "residual_trend_stderr": o["residual_trend_se"],
            "residual_trend_flag": v["trend_flag"], "z_min": v["z_min"], "z_min_rule": rule,
            "rows_used": int(rows.sum()),
-           "fit_rule": "rows with Z >= z_min (default max(2 b, 10 D)), 0.02 < J_max/Q < 0.98, "
-                       "a bootstrap error, seen in >= 25 % of the steady frames; J_max over "
+           "fit_rule": f"rows with Z >= z_min (default max(2 b, 10 D)), {calibrate.ROW_J_RANGE[0]:g} < J_max/Q "
+                       f"< {calibrate.ROW_J_RANGE[1]:g}, a bootstrap error, seen in >= "
+                       f"{100 * calibrate.MIN_FRAME_SHARE:g} % of the steady frames; J_max over "
                        "each row's own solid-flux discharge; weighted by "
                        "the block-bootstrap errors; K_stderr the larger of the propagated row "
                        "errors (scaled by sqrt(chi^2/dof) when above 1) and the spread of the "

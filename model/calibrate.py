@@ -231,6 +231,19 @@ def local_K(Z, j, j_se, L, window: int = 5) -> dict:
 # that a quoted error covers the truth as often as it claims on data of known K.
 INSTRUMENT_SE_FACTOR = 2.0
 
+# the rows the deep-flow fit may use, one rule for every caller: a current strictly inside
+# ROW_J_RANGE of the discharge (clear of the noise where it has decayed and of the
+# orifice's near field where it carries nearly all of Q), seen in at least MIN_FRAME_SHARE
+# of the steady frames
+ROW_J_RANGE = (0.02, 0.98)
+MIN_FRAME_SHARE = 0.25
+
+
+def usable_current(j):
+    """Rows whose J_max/Q lies strictly inside ROW_J_RANGE (NaN is not)."""
+    j = np.asarray(j, float)
+    return (j > ROW_J_RANGE[0]) & (j < ROW_J_RANGE[1])
+
 
 DECISIVE_Z_OVER_Z0 = 30.0     # rows this many virtual-origin heights up: Z - Z0 ~ Z
 DECISIVE_ZHAT = 0.1           # and this far into (4.5)'s decay, Z K / L^2
@@ -306,14 +319,14 @@ def _scale_errors(fit, factor):
 def fit_deep_flow(Z, j, j_se, L, z_min, min_frames=None, row_frames=None, boot=None,
                   se_factor=1.0) -> dict:
     """The deep-flow verdict of one run: the rows used (Z >= z_min, finite errors,
-    0.02 < j < 0.98, and seen in at least ``min_frames`` of the steady frames when
+    j inside ROW_J_RANGE, and seen in at least ``min_frames`` of the steady frames when
     given), K through the origin and with a virtual origin, K from the lower and the upper
     half of the rows, the local K(Z), and whether the halves agree (within 2 combined
     standard errors) and the residuals show a trend (beyond 2 standard errors). ``boot``
     (rows x resamples, all rows): the bootstrap resamples of j, see fit_rows. ``se_factor``
     multiplies every K error (INSTRUMENT_SE_FACTOR for coarse-grained rows)."""
     Z, j, s = (np.asarray(a, float) for a in (Z, j, j_se))
-    ok = (Z >= z_min) & np.isfinite(j) & np.isfinite(s) & (s > 0) & (j > 0.02) & (j < 0.98)
+    ok = (Z >= z_min) & np.isfinite(j) & np.isfinite(s) & (s > 0) & usable_current(j)
     if row_frames is not None and min_frames is not None:
         ok &= np.asarray(row_frames, float) >= min_frames
     n = int(ok.sum())
