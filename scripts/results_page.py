@@ -24,6 +24,7 @@ from analysis import stationarity
 from analysis.scoring import RunData, format_params, load_theory, score
 from model.calibrate import PAPER_LAMBDA, fit_rows
 from model.theories import SHIPPED
+from scripts import ladder
 
 ROOT = Path(__file__).resolve().parent.parent
 PAGE = ROOT / "docs" / "results.md"
@@ -369,16 +370,6 @@ def _lam(f, est):
     return f["K_virtual_origin"] / f["B"], f["K_virtual_origin_stderr"] / f["B"]
 
 
-def _line(x, y, se):
-    """Weighted straight line y = a + b x: (a, a_se, b, b_se, chi2/dof)."""
-    x, y, w = np.asarray(x), np.asarray(y), 1 / np.asarray(se) ** 2
-    A = np.column_stack([np.ones_like(x), x])
-    cov = np.linalg.inv(A.T @ (A * w[:, None]))
-    p = cov @ (A.T @ (w * y))
-    dof = max(len(x) - 2, 1)
-    return p[0], np.sqrt(cov[0, 0]), p[1], np.sqrt(cov[1, 1]), float(np.sum(w * (y - A @ p) ** 2) / dof)
-
-
 def headlines(fs) -> list[str]:
     """The campaign's headline statements evaluated under both estimators, each marked when
     the two disagree."""
@@ -387,16 +378,19 @@ def headlines(fs) -> list[str]:
     rows = []
     ests = ("origin", "virtual origin")
     # 1. lambda's trend with the width at B/D = 5 (the width ladder ref-l<L/D>-b5)
-    ladder = sorted((f for f in fs if re.fullmatch(r"ref-l\d+-b5(-tall)?", f["case"])), key=lambda f: f["L"])
-    if len(ladder) >= 3:
+    widths = sorted((f for f in fs if re.fullmatch(r"ref-l\d+-b5(-tall)?", f["case"])), key=lambda f: f["L"])
+    if len(widths) >= 3:
         cells = []
         for est in ests:
-            lam = [_lam(f, est) for f in ladder]
-            a, a_se, b, b_se, c2 = _line([f["D"] / f["L"] for f in ladder], [l[0] for l in lam], [l[1] for l in lam])
+            lam = [_lam(f, est) for f in widths]
+            # the campaign's own extrapolation lambda_inf + a D/L (errors scaled by
+            # sqrt(chi^2/dof) when it exceeds 1, as every weighted fit here)
+            ex = ladder.lambda_extrapolation([f["L"] / f["D"] for f in widths], [l[0] for l in lam], [l[1] for l in lam])
+            a, a_se, b, b_se, c2 = ex["lambda_inf"], ex["lambda_inf_stderr"], ex["a"], ex["a_stderr"], ex["chi2_dof"]
             trend = abs(b) > 2 * b_se
             cells.append((trend, f"{'yes' if trend else 'no'}: lambda_inf = {a:.3f} ± {a_se:.3f}, "
                                  f"slope in D/L {b:+.2f} ± {b_se:.2f} (chi²/dof {c2:.1f})"))
-        rows.append(("lambda changes with L/D at B/D = 5 (" + ", ".join(f["case"] for f in ladder) + ")", cells))
+        rows.append(("lambda changes with L/D at B/D = 5 (" + ", ".join(f["case"] for f in widths) + ")", cells))
     # 2. the paper's lambda reached, run by run
     for f in fs:
         if f["case"] not in ("ref-l30-b8", "ref-l60-b8", "ref-l30-b10"):
