@@ -24,8 +24,9 @@ from pathlib import Path
 
 import numpy as np
 
-from dem_cases.case import (bulk_solid_fraction, deep_rows_top, deep_rows_top_needed, steady_rows,
-                            surface_height, surface_height_from_count)
+from dem_cases.case import (bulk_solid_fraction, deep_rows_top, deep_rows_top_needed,
+                            recirculated_drawdown, steady_rows, surface_height,
+                            surface_height_from_count)
 
 from . import dumps as dmp
 from . import fields as fl
@@ -245,7 +246,9 @@ class SiloCoarseGraining:
         heads = dmp.frame_headers(self.files, self.columns, self.allow_partial)
         if len(heads) < 3:
             raise ValueError(f"dumps = {self.dumps!r}: {len(heads)} frames; at least 3 are needed")
-        check_grain_counts(heads)
+        self.recirculating = bool(p["drain"].get("recirculate", False))
+        if not self.recirculating:   # a recirculating drain re-inserts grains
+            check_grain_counts(heads)
         self.missing = check_steps(heads, self.d)
         if self.missing:
             self.notes.append(f"{len(self.missing)} missing frames (steps {self.missing[:5]}...)")
@@ -269,7 +272,12 @@ class SiloCoarseGraining:
         self.t = heads[:, 0] * self.d["timestep"]
         self.H = H = surface_height_from_count(heads[:, 1], self.v_mean, self.span, B, c0, zf)
         tw = p["drain"].get("transient_widths", 1.0)
-        steady = np.flatnonzero(steady_rows(p, H, H[0]))
+        drawdown = self._recirculated_drawdown() if self.recirculating else None
+        steady = np.flatnonzero(steady_rows(p, H, H[0], drawdown))
+        if len(steady) < 3 and self.recirculating:
+            raise ValueError(f"the metered outflow reached a drawdown of {np.max(drawdown) * 1e3:.1f} mm "
+                             f"of the recirculating silo, less than drain.transient_widths x L = "
+                             f"{tw * L * 1e3:.1f} mm plus 3 frames: no steady window; drain longer")
         if len(steady) < 3:
             raise ValueError(f"the surface drew down only {(H[0] - H).max() * 1e3:.1f} mm, less than "
                              f"drain.transient_widths x L = {tw * L * 1e3:.1f} mm plus 3 frames: "
@@ -306,6 +314,16 @@ class SiloCoarseGraining:
         self.zc = np.repeat(self.deep_grid.z[:, None], self.deep_grid.shape[1], axis=1).ravel()
         self.nsteady = 0
         self._window_volume = 0.0
+
+    def _recirculated_drawdown(self):
+        """A recirculating drain's drawdown per frame: the grains metered by then (outflow.txt,
+        interpolated to the frame times) at the bulk packing over the cross-section."""
+        if self.outflow is None:
+            raise ValueError("outflow = None: a recirculating drain (drain.recirculate) needs the "
+                             "run's outflow.txt (--outflow) to open its steady window")
+        o = np.loadtxt(self.outflow, ndmin=2)
+        count = np.interp(self.t, o[:, 0], o[:, 3])
+        return recirculated_drawdown(count, self.v_mean, self.span, self.B, self.c0)
 
     def _stationary_start(self, i_fix, i1):
         """The steady window opens once the surface angle has stopped changing
@@ -429,6 +447,7 @@ class SiloCoarseGraining:
               "meter": "outflow.txt over the steady window" if q_meter is not None else "none given",
               "mass_check": self._mass_check(),
               "bootstrap_blocks": boot["blocks"], "bootstrap_resamples": boot["resamples"],
+              "recirculating": int(self.recirculating),
               "notes": "; ".join(self.notes) or "none"}
         if q_meter:
             deep["Q_row_over_meter"] = deep.pop("Q_row") / q_meter

@@ -98,6 +98,12 @@ SCHEMA: dict[str, dict[str, tuple[dict, object]]] = {
         # stationary (never before transient_widths), or at transient_widths exactly
         "steady_start": ({"kind": "choice", "choices": ("stationary", "fixed")}, "stationary"),
         "windows": (_num(1, 50, integer=True), 4),                      # descent windows of the layer
+        # a recirculating drain: the grains metered out are replaced by as many inserted
+        # above the surface at recirculate_rate (kg/s, the expected discharge), so that H
+        # stays at fill_height and every frame after the transient is steady. Serves the
+        # deep flow only: the re-inserted grains change the avalanching layer
+        "recirculate": ({"kind": "bool"}, False),
+        "recirculate_rate": (_num(0.0, 1e3, lo_open=True), None),
     },
     "output": {
         # per-grain stress (kinetic and contact parts) and front/back wall forces in the
@@ -254,23 +260,63 @@ def _check_consistency(p: dict):
     if dr["final_height"] is not None and dr["final_height"] >= g["fill_height"]:
         raise CaseError(f"drain.final_height = {dr['final_height']}: allowed range is "
                         f"[0, fill_height) = [0, {g['fill_height']})")
+    if dr["recirculate"]:
+        if dr["duration"] is None:
+            raise CaseError(f"drain.final_height = {dr['final_height']}: a recirculating drain keeps "
+                            "H at fill_height; give drain.duration (s) instead")
+        if dr["recirculate_rate"] is None:
+            raise CaseError("drain.recirculate_rate: missing; a recirculating drain needs the mass "
+                            "rate (kg/s) at which grains are re-inserted, the expected discharge; "
+                            "allowed range is (0, 1000]")
+        need = recirculation_zone(g, D)[1] + D
+        if g["height"] < need:
+            raise CaseError(f"geometry.height = {g['height']}: a recirculating drain inserts grains "
+                            f"up to {need - D:.4g} m (above the tilted surface); allowed range is "
+                            f">= {need:.4g} m")
+    elif dr["recirculate_rate"] is not None:
+        raise CaseError(f"drain.recirculate_rate = {dr['recirculate_rate']}: only used with "
+                        "drain.recirculate = true")
     if num["dump_interval"] > num["restart_interval"]:
         raise CaseError(f"numerics.restart_interval = {num['restart_interval']}: must be >= "
                         f"numerics.dump_interval = {num['dump_interval']}")
 
 
-def steady_rows(params, H, H0):
+def steady_rows(params, H, H0, drawdown=None):
     """The steady drain, given the mean surface height H (m, array) and its height H0 at
     the opening: the surface has drawn down by drain.transient_widths x L (the paper's
     transient, section 3) and H is at least b + L/4, so that the tilted surface (about
     27 deg) stays clear of the orifice; below that the outflow slows. The one rule used by
-    the runner's outflow checks and by analysis.coarse_grain."""
+    the runner's outflow checks and by analysis.coarse_grain. ``drawdown`` (m, array):
+    the drawdown to test instead of H0 - H; a recirculating drain passes the metered
+    volume over the silo's cross-section (recirculated_drawdown), the drawdown the same
+    outflow would have made without re-insertion."""
     import numpy as np
     g = params["geometry"]
     H = np.asarray(H, float)
     clear = H >= g["orifice_opening"] + 0.25 * g["width"]
-    drawn = H0 - H >= params["drain"].get("transient_widths", 1.0) * g["width"]
+    drawn = (H0 - H) if drawdown is None else np.asarray(drawdown, float)
+    drawn = drawn >= params["drain"].get("transient_widths", 1.0) * g["width"]
     return clear & drawn
+
+
+def recirculated_drawdown(metered_count, grain_volume, span, gap, c0):
+    """The drawdown (m) the metered grains would have made without re-insertion: their
+    volume at the bulk packing c0 over the silo's cross-section span x B."""
+    import numpy as np
+    return np.asarray(metered_count, float) * grain_volume / (span * gap * c0)
+
+
+# Where a recirculating drain re-inserts grains, in heights above fill_height: above the
+# high end of the tilted surface (0.3 L above the mean covers angles up to 31 deg), 4 D
+# deep, so that they rain onto the surface from at most about 0.6 L + 6 D.
+RECIRC_ZONE_L = 0.3
+RECIRC_ZONE_D = (2.0, 6.0)
+
+
+def recirculation_zone(geometry: dict, D: float) -> tuple[float, float]:
+    """Lower and upper height (m, silo frame) of the re-insertion region."""
+    base = geometry["fill_height"] + RECIRC_ZONE_L * geometry["width"]
+    return base + RECIRC_ZONE_D[0] * D, base + RECIRC_ZONE_D[1] * D
 
 
 def surface_height(x, z, r, xmin, xmax, D):
@@ -333,6 +379,20 @@ def _check_derived(p: dict, d: dict):
     # the steady window (steady_rows): the surface has drawn down by
     # transient_widths x L and stays above b + L/4, and above the final height
     h_clear = g["orifice_opening"] + 0.25 * L
+    if dr["recirculate"]:
+        # H stays put: the steady window opens after the transient's outflow, planned at
+        # the expected rate (allowed to be 50 % slow), and needs 3 dump frames after it
+        t_open = 1.5 * d["transient_time_estimate"] + 3 * num["dump_interval"]
+        if dr["duration"] < t_open:
+            raise CaseError(
+                f"drain.duration = {dr['duration']}: a recirculating drain's steady window opens "
+                f"after drain.transient_widths x L = {dr['transient_widths'] * L:g} m of metered "
+                f"outflow, about {d['transient_time_estimate']:.3g} s (planned 50 % slow) plus 3 "
+                f"frames; allowed range is >= {t_open:.3g} s")
+        if g["fill_height"] <= h_clear:
+            raise CaseError(f"geometry.fill_height = {g['fill_height']} m: must exceed b + L/4 = "
+                            f"{h_clear:g} m for a steady window")
+        return
     h_open = g["fill_height"] - dr["transient_widths"] * L
     h_end = d["H_end_estimate"]
     if dr["duration"] is not None:
@@ -391,7 +451,12 @@ def derive(p: dict) -> dict:
     q_est = q_side
     hdot = -q_est / L
     h_final = dr["final_height"]
-    if dr["duration"] is not None:
+    if dr["recirculate"]:
+        # H stays at fill_height; the transient is the time of transient_widths x L of
+        # drawdown at the expected rate (recirculated_drawdown)
+        duration = dr["duration"]
+        h_end = g["fill_height"]
+    elif dr["duration"] is not None:
         duration = dr["duration"]
         h_end = max(g["fill_height"] + hdot * duration, 0.0)
     else:
@@ -424,8 +489,10 @@ def derive(p: dict) -> dict:
         "Hhat_start": g["fill_height"] * B / L ** 2,
         "Hhat_end_estimate": h_end * B / L ** 2,
         # the fill settles for about 0.4 s; the drain's grain count falls linearly with H
+        # (and stays at the fill's in a recirculating drain, h_end = fill_height)
         "particle_steps_estimate": int(n_est * (steps(0.4) + drain_steps * 0.5 * (
             1 + (h_end + g["orifice_height"]) / fill_depth))),
+        "transient_time_estimate": dr["transient_widths"] * L / max(-hdot, 1e-12),
         "dump_columns": list(DUMP_COLUMNS + (STRESS_COLUMNS if p["output"]["stresses"] else ())),
     }
     # the deep rows the fit can use: a row enters when it lies below the avalanching layer
@@ -434,7 +501,7 @@ def derive(p: dict) -> dict:
     # the mean surface height (the tilted surface's low end near the orifice wall plus the
     # layer). So the highest usable row sits about 0.6 L below the height reached a quarter
     # into the steady window.
-    h_open = g["fill_height"] - dr["transient_widths"] * L
+    h_open = g["fill_height"] - (0.0 if dr["recirculate"] else dr["transient_widths"] * L)
     d["deep_rows_top_estimate"] = deep_rows_top(h_open, h_end, L)
     d["z_min_default"] = default_z_min(b, D)
     d["deep_rows_top_needed"] = deep_rows_top_needed(b, D)

@@ -20,7 +20,7 @@ import sys
 from pathlib import Path
 
 from .atomic import atomic_write
-from .case import Case, load_case
+from .case import Case, load_case, recirculation_zone
 
 TEMPLATE = Path(__file__).with_name("template") / "in.silo.tmpl"
 
@@ -34,7 +34,7 @@ class DeckError(ValueError):
 
 
 # template keys whose value is several deck lines written by the harness itself
-MULTILINE_KEYS = frozenset({"template_fixes", "stress_setup", "wall_variables"})
+MULTILINE_KEYS = frozenset({"recirc_block", "template_fixes", "stress_setup", "wall_variables"})
 
 # deck expressions of the dump columns named in dem_cases.case.DUMP_COLUMNS/STRESS_COLUMNS
 DUMP_NAMES = {c: c for c in ("id", "type", "x", "y", "z", "vx", "vy", "vz", "radius")}
@@ -177,6 +177,31 @@ def geometry(case: Case) -> dict:
     }
 
 
+def recirculation_block(case: Case, geo: dict, seeds: list, tmpl_fixes: list, pdd: list) -> str:
+    """The drain stage's re-insertion (drain.recirculate): the particle templates of the
+    fill again (fixes are not in a restart file) and grains inserted at the metered rate
+    into a slab above the tilted surface (dem_cases.case.recirculation_zone)."""
+    p = case.params
+    D = p["grains"]["diameter"]
+    dmax = max(c["diameter"] for c in case.derived["size_classes"])
+    zlo, zhi = recirculation_zone(p["geometry"], D)
+    seed = next_prime(seeds[-1] + 1)
+    # insert every thermo interval: the meter and the inserted totals share the thermo rows
+    lines = [
+        "# Recirculation: the grains metered out are replaced by as many inserted above the",
+        "# surface at the expected discharge, so that H stays at the fill height (the ratio",
+        "# of the inserted to the metered mass is checked by the runner)",
+        *tmpl_fixes,
+        f"fix pdd all particledistribution/discrete {seeds[1]} {len(pdd)} {' '.join(pdd)}",
+        f"region reins block {geo['xmin'] + 0.6 * dmax:.8g} {geo['xmax'] - 0.6 * dmax:.8g} "
+        f"{0.55 * dmax:.8g} {p['geometry']['gap'] - 0.55 * dmax:.8g} {zlo:.8g} {zhi:.8g} units box",
+        f"fix reins all insert/rate/region seed {seed} distributiontemplate pdd nparticles INF "
+        f"massrate {p['drain']['recirculate_rate']:.8g} insert_every {case.derived['thermo_every']} "
+        "overlapcheck yes all_in yes vel constant 0.0 0.0 -0.5 region reins",
+    ]
+    return "\n".join(lines)
+
+
 def deck_text(case: Case) -> str:
     p, d = case.params, case.derived
     geo = geometry(case)
@@ -193,7 +218,11 @@ def deck_text(case: Case) -> str:
         tmpl_fixes.append(f"fix pts{i + 1} all particletemplate/sphere {seeds[3 + i]} atom_type 1 "
                           f"density constant ${{rho}} radius constant {cl['diameter'] / 2:.9e}")
         pdd.append(f"pts{i + 1} {cl['mass_fraction']:.9f}")
+    recirc = p["drain"].get("recirculate", False)
     values = dict(
+        recirc_block=recirculation_block(case, geo, seeds, tmpl_fixes, pdd) if recirc
+        else "# (no recirculation: drain.recirculate = false)",
+        thermo_extra=" f_reins[1] f_reins[2]" if recirc else "",
         name=case.name, description=p["case"]["description"] or "(no description)",
         width=p["geometry"]["width"], gap=p["geometry"]["gap"],
         orifice_opening=p["geometry"]["orifice_opening"],

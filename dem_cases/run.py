@@ -32,12 +32,21 @@ from pathlib import Path
 
 import numpy as np
 
-from .case import bulk_solid_fraction, steady_rows, surface_height, surface_height_from_count
+from .case import (bulk_solid_fraction, recirculated_drawdown, steady_rows, surface_height,
+                   surface_height_from_count)
 from .atomic import atomic_path, atomic_write
 from .provenance import MANIFEST, PHYSICS_STAMP, extends, physics_hash, run_controls, write_manifest
 
 THERMO_COLS = ["step", "time", "atoms", "ke", "rke", "meter_mass", "meter_count",
                "catch_mass", "catch_count", "zmax", "cpu"]
+# a recirculating drain (drain.recirculate) adds the re-insertion's totals
+RECIRC_COLS = ["inserted_count", "inserted_mass"]
+# the columns whose totals LIGGGHTS does not carry over a restart (continued by the runner)
+TOTAL_COLS = (5, 6, 7, 8, 11, 12)
+
+
+def thermo_cols(params) -> list[str]:
+    return THERMO_COLS + (RECIRC_COLS if params["drain"].get("recirculate") else [])
 
 
 class RunError(RuntimeError):
@@ -171,19 +180,34 @@ def max_overlap(pos, r):
     return float(max((r[pairs[:, 0]] + r[pairs[:, 1]] - d).max(), 0.0))
 
 
-def steady_window(params, derived, fill, atoms):
-    """steady_rows with H from the grain count at the fill's measured packing."""
+def recirculation_summary(params, rows) -> dict:
+    """What a recirculating drain re-inserted against what it metered (thermo rows with
+    RECIRC_COLS): the two totals, their ratio, and the set rate."""
+    metered = float(rows[-1, 5] + rows[-1, 7])
+    inserted = float(rows[-1, 12])
+    return {"rate_set_kg_s": params["drain"]["recirculate_rate"], "inserted_mass_kg": inserted,
+            "metered_mass_kg": metered, "inserted_count": int(rows[-1, 11]),
+            "inserted_over_metered": inserted / metered if metered > 0 else float("nan")}
+
+
+def steady_window(params, derived, fill, atoms, metered_count=None):
+    """steady_rows with H from the grain count at the fill's measured packing (and, for a
+    recirculating drain, the drawdown of the metered grains, recirculated_drawdown)."""
     g = params["geometry"]
     H = lambda n: surface_height_from_count(n, derived["grain_volume_mean"], derived["span"], g["gap"],
                                             fill["solid_fraction"], -g["orifice_height"])
-    return steady_rows(params, H(atoms), H(fill["atoms"]))
+    drawdown = None
+    if params["drain"].get("recirculate"):
+        drawdown = recirculated_drawdown(metered_count, derived["grain_volume_mean"], derived["span"],
+                                         g["gap"], fill["solid_fraction"])
+    return steady_rows(params, H(atoms), H(fill["atoms"]), drawdown)
 
 
 def outflow_checks(params, derived, fill, outflow):
     """Outflow rate (kg/s) and R^2 of the metered mass against time over the steady window,
     and the window (s); outflow rows as in outflow.txt."""
     t_, m_ = outflow[:, 0], outflow[:, 2]
-    sel = steady_window(params, derived, fill, outflow[:, 4])
+    sel = steady_window(params, derived, fill, outflow[:, 4], outflow[:, 3])
     r2 = mdot = float("nan")
     if sel.sum() >= 3 and np.ptp(m_[sel]) > 0:
         coef = np.polyfit(t_[sel], m_[sel], 1)
@@ -278,8 +302,9 @@ class Runner:
                 f.unlink()
         rows = [list(r) for r in prev if r[0] <= s0] if usable else []
         # the thermo history is appended as it arrives, so that a killed run keeps it
-        np.savetxt(thermo_path, np.array(rows).reshape(-1, len(THERMO_COLS)),
-                   header=" ".join(THERMO_COLS), fmt="%.10g")
+        cols = thermo_cols(self.params)
+        np.savetxt(thermo_path, np.array(rows).reshape(-1, len(cols)),
+                   header=" ".join(cols), fmt="%.10g")
         self._thermo_file = open(thermo_path, "a")
         self._rows = rows
         self._fill = fill
@@ -295,7 +320,7 @@ class Runner:
             raise RunError(f"drain stage of {self.dir.name} did not finish; see log.drain.{s0}")
         wall = time.time() - t0
         rows = np.array(self._rows)
-        header = " ".join(THERMO_COLS)
+        header = " ".join(cols)
         with atomic_path(thermo_path) as tmp:
             np.savetxt(tmp, rows, header=header, fmt="%.10g")
         rho = self.params["grains"]["density"]
@@ -319,6 +344,8 @@ class Runner:
                 "steady_window_s": win,
                 "settled_solid_fraction": fill["solid_fraction"],
                 "max_overlap_over_D_settled": fill["max_overlap_over_D"]}
+        if self.params["drain"].get("recirculate"):
+            info["recirculation"] = recirculation_summary(self.params, rows)
         atomic_write(self.dir / "run.json", json.dumps(info, indent=2))
         write_manifest(self.dir, (self.dir / "dumps").glob("dump.*.bin"))
         atomic_write(self.dir / "dumps.done", "complete\n")
@@ -331,7 +358,8 @@ class Runner:
         """Physics guards on one thermo row of the drain stage."""
         step, t, atoms = row[0], row[1], row[2]
         counted = row[6] + row[8]
-        lost = self._fill["atoms"] - atoms - counted
+        inserted = row[11] if len(row) > 11 else 0.0   # a recirculating drain's re-inserted grains
+        lost = self._fill["atoms"] + inserted - atoms - counted
         if lost > 0:
             raise RunError(f"{int(lost)} grains left the silo other than through the orifice "
                            f"(step {int(step)}, t = {t:.4f} s)")
@@ -347,7 +375,9 @@ class Runner:
         proc = spawn(cmd, self.dir, pass_fds=[self._lock.fileno()])
         lines, t0, last, done0 = [], time.time(), 0.0, None
         dt = self.derived["timestep"]
-        num_re = re.compile(r"^\s*\d+(\s+[-+0-9.eE]+){%d}\s*$" % (len(THERMO_COLS) - 1))
+        ncols = len(thermo_cols(self.params))
+        totals = [k for k in TOTAL_COLS if k < ncols]
+        num_re = re.compile(r"^\s*\d+(\s+[-+0-9.eE]+){%d}\s*$" % (ncols - 1))
         try:
             for line in proc.stdout:
                 lines.append(line)
@@ -365,15 +395,15 @@ class Runner:
                     if self._meter_offset is None:
                         base = [r for r in self._rows if r[0] == row[0]]
                         if base:
-                            self._meter_offset = [base[0][k] - row[k] for k in (5, 6, 7, 8)]
+                            self._meter_offset = [base[0][k] - row[k] for k in totals]
                         elif not self._resumed:
-                            self._meter_offset = [0.0] * 4   # a fresh meter at the gate's opening
+                            self._meter_offset = [0.0] * len(totals)   # a fresh meter at the gate's opening
                         else:
                             raise RunError(f"resumed run of {self.dir.name}: no recorded thermo row "
                                            f"at step {int(row[0])}, so the meter's totals cannot be "
                                            "continued; delete its newest restart/drain.*.restart "
                                            "to resume from an earlier one")
-                    for k, off in zip((5, 6, 7, 8), self._meter_offset):
+                    for k, off in zip(totals, self._meter_offset):
                         row[k] += off
                     if self._rows and row[0] <= self._rows[-1][0]:
                         continue  # first row of a chunk repeats the last of the previous one

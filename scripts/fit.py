@@ -179,6 +179,11 @@ def fit_run(run_dir, z_min=None) -> dict:
     alphas = [float(w["attrs"]["alpha"]) for w in wins if np.isfinite(w["attrs"]["alpha"])]
     out["surface_angle_deg"] = float(np.degrees(np.mean(alphas))) if alphas else float("nan")
     out["surface_angle_deg_windows"] = [float(np.degrees(a)) for a in alphas]
+    if p["drain"].get("recirculate"):
+        # grains re-inserted above the surface feed the layer from above: not the paper's layer
+        out["avalanche"] = {"status": "recirculating drain: the re-inserted grains rain onto the "
+                                      "layer, so it is not compared (deep flow only)"}
+        return out
     if not wins or not alphas:
         out["avalanche"] = {"status": "no descent window with a layer profile"}
         return out
