@@ -117,7 +117,7 @@ demo: deps
 	@echo "report: $(RUNS)/demo/report/index.html"
 
 # -------------------------------------------------------------------- campaign
-reports/campaign/index.html: $(foreach c,$(CAMPAIGN),$(RUNS)/$(c)/fit.json) scripts/campaign.py scripts/ladder.py scripts/silo_io.py
+reports/campaign/index.html: $(foreach c,$(CAMPAIGN),$(RUNS)/$(c)/fit.json) scripts/campaign.py analysis/ladder.py scripts/silo_io.py
 	$(PY) scripts/campaign.py $(foreach c,$(CAMPAIGN),$(RUNS)/$(c)) -o reports/campaign
 
 # with -jN give each run 1 rank (make -j2 campaign NP=1): N runs then share the cores
@@ -195,7 +195,7 @@ screenshots: reports/reference/index.html | $(VENV)/.installed
 	  fi; }
 	$(PY) scripts/screenshots.py reports/reference/index.html $(foreach d,$(REFERENCE),$(d)/report/index.html) -o reports/screenshots
 
-reports/reference/index.html: $(foreach d,$(REFERENCE),$(d)/fit.json) scripts/campaign.py scripts/ladder.py scripts/silo_io.py | $(VENV)/.installed
+reports/reference/index.html: $(foreach d,$(REFERENCE),$(d)/fit.json) scripts/campaign.py analysis/ladder.py scripts/silo_io.py | $(VENV)/.installed
 	$(PY) scripts/campaign.py $(REFERENCE) -o reports/reference
 
 figures: venv

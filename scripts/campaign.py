@@ -25,7 +25,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from scipy.optimize import curve_fit  # noqa: E402
 
-from scripts import ladder  # noqa: E402
+from analysis import ladder  # noqa: E402
 from scripts.silo_io import atomic_json, command_line, load_fit, replace_dir, save_figure  # noqa: E402
 
 from dem_cases.case import SCHEMA  # noqa: E402

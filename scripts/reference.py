@@ -68,13 +68,15 @@ def refit(ref_dir) -> Path:
     """Redo the fit and the report of a published case from its fields.h5 alone (after a
     change to scripts/fit.py or scripts/report.py), and its provenance line."""
     import re
-
-    from scripts import fit, report
+    import subprocess
     ref_dir = Path(ref_dir)
     if not (ref_dir / "fields.h5").is_file() or not (ref_dir / "PROVENANCE.md").is_file():
         raise SystemExit(f"error: {ref_dir} is not a published reference case (no fields.h5 or PROVENANCE.md)")
-    fit.main([str(ref_dir)])
-    report.report(ref_dir)
+    # the fit's and the report's own command lines, as make runs them
+    for module in ("fit", "report"):
+        done = subprocess.run([sys.executable, "-m", f"scripts.{module}", str(ref_dir)], cwd=ROOT)
+        if done.returncode != 0:
+            raise SystemExit(f"error: scripts/{module}.py {ref_dir} failed (exit {done.returncode})")
     ver = json.loads((ref_dir / "fit.json").read_text())["fit_harness_version"]
     prov = (ref_dir / "PROVENANCE.md").read_text()
     line = (f"- Fit and report: harness {ver}\n"

@@ -24,7 +24,7 @@ from analysis import stationarity
 from analysis.scoring import RunData, format_params, load_theory, score
 from model.calibrate import PAPER_LAMBDA, fit_rows
 from model.theories import SHIPPED
-from scripts import ladder
+from analysis import ladder
 
 ROOT = Path(__file__).resolve().parent.parent
 PAGE = ROOT / "docs" / "results.md"

@@ -1,4 +1,4 @@
-"""The campaign's verdict numerics (scripts/ladder.py) and sections (scripts/campaign.py)
+"""The campaign's verdict numerics (analysis/ladder.py) and sections (scripts/campaign.py)
 against synthetic runs whose answers are known by construction."""
 import json
 
@@ -6,7 +6,8 @@ import h5py
 import numpy as np
 import pytest
 
-from scripts import campaign, ladder
+from analysis import ladder
+from scripts import campaign
 
 
 def test_weighted_fit_recovers_a_line_and_its_errors(rng):
