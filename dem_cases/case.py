@@ -89,6 +89,9 @@ SCHEMA: dict[str, dict[str, tuple[dict, object]]] = {
         "settle_max_time": (_num(0.0, 100.0, lo_open=True), 2.0),       # s
         "jam_window": (_num(0.0, 100.0, lo_open=True), 0.2),            # s without outflow = jam
         "seed": (_num(10001, 2**31 - 1, integer=True), 32452843),
+        # how the drain's box is cut among the NP ranks: "auto" (X slabs up to 2 ranks,
+        # else the X x Z grid of squarest cells), "x" (X slabs), or "<px>x<pz>"
+        "grid": ({"kind": "grid"}, "auto"),
     },
     "drain": {
         "duration": (_num(0.0, 1e4, lo_open=True), None),               # s, or
@@ -126,6 +129,7 @@ STRESS_COLUMNS = ("sk_xx", "sk_yy", "sk_zz", "sk_xz", "sc_xx", "sc_yy", "sc_zz",
 # name of lower-case letters, digits and hyphens; a description is one line of printable
 # ASCII, rendered into a comment.
 NAME_RE = re.compile(r"[a-z0-9][a-z0-9-]{0,63}")
+GRID_RE = re.compile(r"auto|x|[0-9]{1,4}x[0-9]{1,4}")
 DESCRIPTION_MAX = 200
 
 
@@ -150,6 +154,13 @@ def _check_value(section: str, key: str, value, spec: dict):
     if kind == "bool":
         if not isinstance(value, bool):
             raise CaseError(f"{name} = {value!r}: expected true or false")
+        return value
+    if kind == "grid":
+        if not isinstance(value, str) or not GRID_RE.fullmatch(value):
+            raise CaseError(f"{name} = {value!r}: allowed values are \"auto\", \"x\" or "
+                            "\"<px>x<pz>\" with px, pz in [1, 4096] (e.g. \"2x4\")")
+        if value not in ("auto", "x") and not all(1 <= int(n) <= 4096 for n in value.split("x")):
+            raise CaseError(f"{name} = {value!r}: px and pz must lie in [1, 4096]")
         return value
     if kind == "choice":
         if value not in spec["choices"]:
@@ -510,6 +521,26 @@ def derive(p: dict) -> dict:
     d["dump_frames"] = drain_steps // dump_every
     d["dump_bytes_estimate"] = int(d["dump_frames"] * n_mean * 8 * len(d["dump_columns"]))
     return d
+
+
+def processor_grid(params: dict, np_: int) -> tuple[int, int]:
+    """(px, pz) of the drain's box for np_ ranks, from numerics.grid: "x" gives np_ x 1;
+    "auto" gives np_ x 1 up to 2 ranks (the measured X slabs, balanced by the deck's
+    recentring) and beyond that the X x Z grid of squarest cells over the silo's span
+    and fill depth (analysis.decomposition.grid_shape); "<px>x<pz>" must multiply to np_."""
+    choice = params["numerics"].get("grid", "auto")
+    if choice == "x" or (choice == "auto" and np_ <= 2):
+        return np_, 1
+    if choice == "auto":
+        from analysis.decomposition import grid_shape
+        g = params["geometry"]
+        span = g["width"] * (2 if g["orifice"] == "bottom" else 1)
+        return grid_shape(np_, span, g["fill_height"] + g["orifice_height"])
+    px, pz = (int(n) for n in choice.split("x"))
+    if px * pz != np_:
+        raise CaseError(f"numerics.grid = {choice!r}: {px} x {pz} = {px * pz} ranks, but NP = {np_}; "
+                        f"allowed are grids of exactly NP ranks, \"auto\" or \"x\"")
+    return px, pz
 
 
 def speedup(np_: int) -> float:

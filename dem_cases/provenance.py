@@ -59,11 +59,18 @@ def _strip_comment(line: str) -> str:
     return line
 
 
+# a deck line ending with this comment only lays the box out over the ranks (the X x Z grid)
+LAYOUT_MARK = "# [layout]"
+
+
 def deck_physics_text(deck: str) -> str:
-    """The commands of a deck, one per line, whitespace collapsed, comments and blank
-    lines removed: what LIGGGHTS executes, not how it is written down."""
+    """The commands of a deck, one per line, whitespace collapsed, comments, blank lines
+    and the layout lines (LAYOUT_MARK) removed: what LIGGGHTS executes for the grains, not
+    how it is written down or cut among the ranks."""
     out = []
     for line in deck.splitlines():
+        if line.rstrip().endswith(LAYOUT_MARK):
+            continue   # decides which rank owns a grain and where the box ends, not the physics
         words = _strip_comment(line).split()
         if words:
             out.append(" ".join(words))

@@ -118,6 +118,51 @@ def stl_text(name: str, triangles) -> str:
     return "\n".join(lines) + "\n"
 
 
+def wall_triangles(case: Case, top: float) -> list:
+    """The mesh of the side walls and the floor, up to height ``top`` (the far side wall
+    and the front/back walls are LIGGGHTS primitives): the orifice wall above the orifice
+    and the floor (side orifice), or the floor around the opening and the wall at x = L
+    (bottom orifice)."""
+    g = case.params["geometry"]
+    L, B, b = g["width"], g["gap"], g["orifice_opening"]
+    zf = -g["orifice_height"]
+    if g["orifice"] == "side":
+        wall = (_rect((0, 0, b), (0, B, b), (0, B, top), (0, 0, top))
+                + _rect((-L, 0, zf), (0, 0, zf), (0, B, zf), (-L, B, zf)))
+        if zf < 0:  # wall strip between the floor and the orifice's lower edge
+            wall += _rect((0, 0, zf), (0, B, zf), (0, B, 0), (0, 0, 0))
+        return wall
+    h = b / 2
+    return (_rect((-L, 0, 0), (-h, 0, 0), (-h, B, 0), (-L, B, 0))
+            + _rect((h, 0, 0), (L, 0, 0), (L, B, 0), (h, B, 0))
+            + _rect((L, 0, 0), (L, B, 0), (L, B, top), (L, 0, top)))
+
+
+# The X x Z grid's pre-cut walls (the deck's "grid_z"): tops every GRID_DZ_L x L below the
+# full wall, down to where the orifice, the meter and (recirculating) the re-insertion
+# region still fit; the box top follows the highest grain plus GRID_MARGIN_L x L + 2 D (a
+# grain rises little in a draining bed; the margin also covers the tilted surface's
+# high end between two checks of the top), and lies GRID_PAD_D x D above the wall's top.
+GRID_DZ_L = 0.1
+GRID_MARGIN_L = 0.25
+GRID_PAD_D = 1.0
+
+
+def grid_walls(case: Case) -> dict:
+    """Tops of the pre-cut walls and the deck's grid variables."""
+    p = case.params
+    g, D = p["geometry"], p["grains"]["diameter"]
+    L, b, top = g["width"], g["orifice_opening"], g["height"]
+    dz = GRID_DZ_L * L
+    margin = GRID_MARGIN_L * L + 2 * D
+    lowest = b + 3 * D + margin   # the meter plane reaches b + 3 D (side orifice)
+    if p["drain"].get("recirculate"):
+        lowest = max(lowest, recirculation_zone(g, D)[1] + D)
+    k_max = max(int(math.floor((top - lowest) / dz)), 0)
+    return {"wall_top": top, "grid_dz": dz, "grid_pad": GRID_PAD_D * D, "grid_margin": margin,
+            "grid_k_max": k_max, "tops": [top - k * dz for k in range(k_max + 1)]}
+
+
 def geometry(case: Case) -> dict:
     """Box, walls, insertion region and meshes of a case (all in metres)."""
     p, d = case.params, case.derived
@@ -135,10 +180,7 @@ def geometry(case: Case) -> dict:
         box_x = (-L - out_len, out_len)
         box_z = (zf - 6 * D, None)
         meter_x = 1.5 * D
-        wall = (_rect((0, 0, b), (0, B, b), (0, B, top), (0, 0, top))
-                + _rect((-L, 0, zf), (0, 0, zf), (0, B, zf), (-L, B, zf)))
-        if zf < 0:  # wall strip between the floor and the orifice's lower edge
-            wall += _rect((0, 0, zf), (0, B, zf), (0, B, 0), (0, 0, 0))
+        wall = wall_triangles(case, top)
         gate = _rect((0, 0, 0), (0, B, 0), (0, B, b), (0, 0, b))
         meter = _rect((meter_x, 0, zf - 5 * D), (meter_x, B, zf - 5 * D),
                       (meter_x, B, b + 3 * D), (meter_x, 0, b + 3 * D))
@@ -150,9 +192,7 @@ def geometry(case: Case) -> dict:
         box_x = (-L - D, L + D)
         box_z = (-8 * D, None)
         h = b / 2
-        wall = (_rect((-L, 0, 0), (-h, 0, 0), (-h, B, 0), (-L, B, 0))
-                + _rect((h, 0, 0), (L, 0, 0), (L, B, 0), (h, B, 0))
-                + _rect((L, 0, 0), (L, B, 0), (L, B, top), (L, 0, top)))
+        wall = wall_triangles(case, top)
         gate = _rect((-h, 0, 0), (h, 0, 0), (h, B, 0), (-h, B, 0))
         meter = _rect((-L, 0, -3 * D), (L, 0, -3 * D), (L, B, -3 * D), (-L, B, -3 * D))
         # a second plane below the first, never reached in practice: keeps one deck for both
@@ -248,17 +288,42 @@ def deck_text(case: Case) -> str:
         dump_columns=" ".join(DUMP_NAMES[c] for c in d["dump_columns"]),
         **{k: v for k, v in geo.items() if k != "meshes"},
     )
+    grid = grid_walls(case)
+    values.update({k: v for k, v in grid.items() if k != "tops"})
     values = {k: (f"{v:.8g}" if isinstance(v, float) else v) for k, v in values.items()}
     return render_template(TEMPLATE.read_text(), values)
 
 
+def _refuse_if_live(run_dir: Path):
+    """A live run's LIGGGHTS re-reads its deck at every `jump SELF` of the drain loop, so
+    the deck is never rewritten under it: refused while run.lock is held (dem_cases.run)."""
+    import fcntl
+    lock = run_dir / "run.lock"
+    if not lock.exists():
+        return
+    with open(lock) as f:
+        try:
+            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise DeckError(f"run directory {run_dir}: a run is live (run.lock is held); its deck "
+                            "is not rewritten while LIGGGHTS reads it: wait for the run to end "
+                            "or stop it") from None
+        fcntl.flock(f, fcntl.LOCK_UN)
+
+
 def render(case: Case, run_dir) -> Path:
     run_dir = Path(run_dir)
+    _refuse_if_live(run_dir)
     for sub in ("meshes", "dumps", "restart", "post"):
         (run_dir / sub).mkdir(parents=True, exist_ok=True)
     geo = geometry(case)
     for name, tris in geo["meshes"].items():
         atomic_write(run_dir / "meshes" / f"{name}.stl", stl_text(name, tris))
+    # the X x Z grid's pre-cut side walls (wall.0 is the full wall): not in the physics
+    # hash, which covers meshes/*.stl only, because they are the same wall cut lower
+    (run_dir / "meshes" / "grid").mkdir(exist_ok=True)
+    for k, top in enumerate(grid_walls(case)["tops"]):
+        atomic_write(run_dir / "meshes" / "grid" / f"wall.{k}.stl", stl_text("wall", wall_triangles(case, top)))
     atomic_write(run_dir / "case.json", case.to_json())
     atomic_write(run_dir / "in.silo", deck_text(case))
     return run_dir / "in.silo"
@@ -271,9 +336,9 @@ def main(argv=None):
     a = ap.parse_args(argv)
     try:
         case = load_case(a.case)
+        deck = render(case, a.run_dir)
     except ValueError as exc:
         sys.exit(f"error: {exc}")
-    deck = render(case, a.run_dir)
     d = case.derived
     print(f"rendered {deck}: ~{d['grain_count_estimate']} grains, dt = {d['timestep']:.3e} s, "
           f"{d['drain_steps']} drain steps, H^ {d['Hhat_start']:.3f} -> {d['Hhat_end_estimate']:.3f}")

@@ -32,8 +32,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .case import (bulk_solid_fraction, recirculated_drawdown, steady_rows, surface_height,
-                   surface_height_from_count)
+from .case import (CaseError, bulk_solid_fraction, processor_grid, recirculated_drawdown,
+                   steady_rows, surface_height, surface_height_from_count)
 from .atomic import atomic_path, atomic_write
 from .provenance import MANIFEST, PHYSICS_STAMP, extends, physics_hash, run_controls, write_manifest
 
@@ -73,6 +73,8 @@ def liggghts_command(np_: int, deck: str, variables: dict, log: str) -> list[str
     if np_ == 1:
         return args
     mpirun = ["mpirun", "--bind-to", "none", "-np", str(np_)]
+    if np_ > (os.cpu_count() or 1):
+        mpirun.insert(1, "--oversubscribe")   # more ranks than cores: slow, but correct
     if os.geteuid() == 0:
         mpirun.insert(1, "--allow-run-as-root")
     return mpirun + args
@@ -226,6 +228,10 @@ class Runner:
         self.params, self.derived = info["params"], info["derived"]
         if np_ < 1 or np_ > 256:
             raise RunError(f"np = {np_}: allowed range is [1, 256]")
+        try:
+            self.grid = processor_grid(self.params, np_)
+        except CaseError as exc:
+            raise RunError(str(exc)) from None
 
     def say(self, msg: str):
         if not self.quiet:
@@ -239,7 +245,11 @@ class Runner:
                  "and settling")
         (self.dir / "restart/filled.restart").unlink(missing_ok=True)
         t0 = time.time()
-        out = self._liggghts({"stage": 1}, "log.fill", total_steps=self.derived["settle_steps_max"],
+        # beyond two ranks the fill's box is cut in Z only: the insertion keeps clear of the
+        # sub-domain borders, and Z borders across the narrow silo exclude far less of the
+        # tall insertion region than X borders along it
+        fill_grid = {} if self.np <= 2 else {"px": 1, "pz": self.np}
+        out = self._liggghts({"stage": 1, **fill_grid}, "log.fill", total_steps=self.derived["settle_steps_max"],
                              stage="fill")
         m = re.search(r"SILO-FILLED step (\d+) time (\S+) atoms (\d+)", out)
         if not m or not (self.dir / "restart/filled.restart").exists():
@@ -312,8 +322,12 @@ class Runner:
         self._meter_offset = None
         self._resumed = bool(usable)
         t0 = time.time()
+        px, pz = self.grid
+        if pz > 1:
+            self.say(f"[drain] {self.np} ranks as a {px} x {pz} X x Z grid (numerics.grid = "
+                     f"{self.params['numerics'].get('grid', 'auto')!r})")
         out = self._liggghts({"stage": 2, "restart_file": str(start.relative_to(self.dir)),
-                              "end_step": end_step, "n_stop": n_stop},
+                              "end_step": end_step, "n_stop": n_stop, "px": px, "pz": pz},
                              f"log.drain.{s0}", total_steps=end_step, stage="drain", first_step=s0)
         self._thermo_file.close()
         if "SILO-DRAINED" not in out:
@@ -333,6 +347,8 @@ class Runner:
         version = re.search(r"LIGGGHTS \(Version ([^,]+)", out)
         steps_run = int(rows[-1, 0]) - s0
         info = {"liggghts_version": version.group(1) if version else "unknown", "np": self.np,
+                "grid": list(self.grid),
+                "grid_changes": len(re.findall(r"^SILO-GRID ", out, re.M)),
                 "drain_wall_time": wall, "drain_steps_this_segment": steps_run,
                 "fill_wall_time": fill.get("wall_time"),
                 "particle_steps_per_s": float(np.mean(rows[rows[:, 0] > s0, 2]) * steps_run / wall)

@@ -226,3 +226,57 @@ def test_dump_estimate_matches_the_written_dumps(tiny_run):
     assert abs(written / derived["dump_bytes_estimate"] - 1) < 0.25
     frames = len(list((tiny_run / "dumps").glob("dump.*.bin")))
     assert abs(frames - derived["dump_frames"]) <= 1
+
+
+def _rate_and_error(run_dir, blocks=4):
+    """The metered outflow (kg/s) over the run's steady window and its standard error from
+    the scatter of the rates of `blocks` consecutive parts of the window."""
+    info = json.loads((run_dir / "run.json").read_text())
+    out = np.loadtxt(run_dir / "outflow.txt")
+    t0, t1 = info["steady_window_s"]
+    sel = (out[:, 0] >= t0) & (out[:, 0] <= t1)
+    t, m = out[sel, 0], out[sel, 2]
+    rate = np.polyfit(t, m, 1)[0]
+    parts = np.array_split(np.arange(len(t)), blocks)
+    sub = [np.polyfit(t[p], m[p], 1)[0] for p in parts]
+    return rate, np.std(sub, ddof=1) / math.sqrt(blocks)
+
+
+def _grid_variant(d, grid):
+    from dem_cases.case import parse_case
+    text = CASE.read_text().replace("restart_interval = 0.1", f"restart_interval = 0.1\ngrid = \"{grid}\"")
+    render(parse_case(text), d)
+    return d
+
+
+@pytest.mark.slow
+def test_x_by_z_grids_match_one_and_two_ranks(tiny_run, tmp_path):
+    """ci-tiny on a 2 x 2 and a 4 x 2 X x Z grid (ranks oversubscribed on this machine)
+    against 1 rank and 2 X slabs: no grain lost at the sub-domain borders, the box top
+    followed the bed down, and the same outflow within its statistical error.
+    Byte-equality is not expected: another decomposition orders the pair forces
+    differently, and a dense granular flow amplifies that round-off within milliseconds
+    (see test_resume_after_kill); what must agree is the flow."""
+    runs = {"1 rank": _grid_variant(tmp_path / "np1", "x"), "2x2": _grid_variant(tmp_path / "g22", "2x2"),
+            "4x2": _grid_variant(tmp_path / "g42", "4x2")}
+    for (name, d), np_ in zip(runs.items(), (1, 4, 8)):
+        Runner(d, np_=np_, quiet=True).run()
+    runs["2 X slabs"] = tiny_run
+    rates = {name: _rate_and_error(d) for name, d in runs.items()}
+    ref, ref_se = rates["1 rank"]
+    for name, d in runs.items():
+        info = json.loads((d / "run.json").read_text())
+        fill = json.loads((d / "fill.json").read_text())
+        th = np.loadtxt(d / "thermo.txt")
+        # every grain missing from the silo was metered (the runner also stops a run that
+        # loses one); counted grains are deleted at the next re-neighbouring (<= 20 here)
+        missing = fill["atoms"] - th[:, 2]
+        counted = th[:, 6] + th[:, 8]
+        assert (missing <= counted).all() and (counted - missing).max() <= 20, name
+        if name in ("2x2", "4x2"):
+            assert info["grid"] == [int(n) for n in name.split("x")]
+            # the bed fell by about 20 mm: the box top moved down at least three times
+            assert info["grid_changes"] >= 3, name
+        r, se = rates[name]
+        # the same discharge within 3 combined standard errors of the block rates
+        assert abs(r - ref) < 3 * math.hypot(se, ref_se), (name, r, ref, se, ref_se)
