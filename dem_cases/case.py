@@ -31,10 +31,14 @@ C_ESTIMATE = 0.56
 # Used to plan durations and costs, never as a result.
 BEVERLOO_C = 0.36
 BEVERLOO_K = 1.6
-# Measured DEM throughput on this project's 2-core machines (`make bench`, demo case):
-# 5.1-5.4e6 particle-steps/s on one rank, 1.85-1.94x that on two. Beyond two ranks a
-# parallel efficiency of 0.8 per rank is assumed (not measured here).
-THROUGHPUT_PER_RANK = 5.0e6
+# Measured DEM throughput on this project's 2-core machines: the reference runs
+# (reference/*/run.json, 7,700-62,500 grains) reached 3.6-3.9e6 particle-steps/s on one
+# rank alone (2.0e6 each when two one-rank runs share the machine) and 5.8-9.6e6 on two
+# ranks; `make bench` gives 1.85-1.94x for two ranks over one on the demo case (9,216
+# grains, 5.1-5.4e6 on one rank: small beds run faster per grain). Beyond two ranks a
+# parallel efficiency of 0.8 per rank is assumed here, and `make estimate NP>2` adds the
+# efficiency from the measured load balance (parallel_line).
+THROUGHPUT_PER_RANK = 3.8e6
 SPEEDUP_TWO_RANKS = 1.85
 EFFICIENCY_MANY_RANKS = 0.8
 
