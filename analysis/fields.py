@@ -10,6 +10,8 @@ import numpy as np
 from scipy.integrate import cumulative_trapezoid
 from scipy.interpolate import RegularGridInterpolator
 
+from model.scales import G
+
 
 def _zero_nan(a):
     return np.where(np.isfinite(a), a, 0.0)
@@ -182,7 +184,7 @@ def layer_profiles(X, Z, phi, U, W, U0, W0, alpha, x_origin, z_origin, c0, phi_c
 
 
 def layer_momentum_balance(X, Z, fields, alpha, x_origin, z_origin, xs, zsurf, h, rho_s, B,
-                           hdot=0.0, g=9.81, dz=None):
+                           hdot=0.0, g=G, dz=None):
     """The downslope momentum balance of the avalanching layer, every term from the DEM
     fields of one descent window (the measured analogue of (2.21), of which (2.28) is the
     closed form).

@@ -10,7 +10,7 @@ import struct
 
 import numpy as np
 
-from model.scales import sphere_volume
+from model.scales import G, sphere_volume
 
 COLUMNS = ("id", "type", "x", "y", "z", "vx", "vy", "vz", "radius")
 
@@ -173,7 +173,7 @@ def window_grid(L, n=80):
     return (np.linspace(-L + c, -c, n), np.linspace(-0.6 * L + 1.6 * c, 0.4 * L - 1.6 * c, n))
 
 
-def sliding_layer(L, a, rho, B, phi0, delta, h, c, u0, wall_normal=0.8, g=9.81):
+def sliding_layer(L, a, rho, B, phi0, delta, h, c, u0, wall_normal=0.8, g=G):
     """Window fields (grid X, Zrel) of a layer sliding down a bed at angle ``a``, uniform
     along the slope and in exact equilibrium: solid fraction phi0 below the surface (a
     linear ramp over ``delta``), downslope velocity u0 (1 - d/h)^2 at depth d, a wall

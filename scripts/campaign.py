@@ -616,10 +616,11 @@ def main(argv=None):
     summary.update(fout)
     # table
     rows = []
-    for f in fits:
+    for run, f in zip(a.runs, fits):
         av = f.get("avalanche", {})
+        rho_s = ladder.case_params(run)["grains"]["density"]
         rows.append({"case": f["case"], "B_mm": f["B"] * 1e3, "D_mm": f["D"] * 1e3, "b_mm": f["b"] * 1e3,
-                     "mdot_g_s": f["Q_meter"] * f["c0"] * f["B"] * 2450 * 1e3,
+                     "mdot_g_s": f["Q_meter"] * f["c0"] * f["B"] * rho_s * 1e3,
                      "Q_mm2_s": f["Q"] * 1e6, "Q_meter_mm2_s": f["Q_meter"] * 1e6,
                      "Qhat": av.get("Qhat"), "I_max": av.get("I_max"), "K_mm": f["K"] * 1e3,
                      "lambda": f["lambda"], "surface_angle_deg": f["surface_angle_deg"]})
