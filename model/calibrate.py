@@ -268,8 +268,12 @@ def compare_estimators(Z, j, j_se, L, boot=None, se_factor=1.0, virtual=None) ->
     # the row rule j > 0.02 only when their noise lifts them, and carry no information
     measured = j >= MEASURED_SIGMAS * s
     z_top = float(Z[measured].max()) if measured.any() else float("nan")
-    out = {"Z_max": z_top, "Z_max_all_rows": float(Z.max()), "Z0": virtual["Z0"], "Z0_se": virtual["Z0_se"],
-           "Z_max_over_Z0": float(z_top / virtual["Z0"]) if virtual["Z0"] > 0 else float("inf"),
+    # the reach in virtual-origin heights; a Z0 within 2 s.e. of zero (or below it) says
+    # only that Z0 < Z0 + 2 s.e., so the reach is counted against that bound
+    z0, z0_se = virtual["Z0"], virtual["Z0_se"]
+    z0_reach = z0 if z0 > 2 * z0_se else z0 + 2 * z0_se
+    out = {"Z_max": z_top, "Z_max_all_rows": float(Z.max()), "Z0": z0, "Z0_se": z0_se,
+           "Z_max_over_Z0": float(z_top / z0_reach) if z0_reach > 0 else float("inf"),
            "Zhat_max": float(z_top * virtual["K"] / L ** 2)}
     out["decisive_range"] = bool(out["Z_max_over_Z0"] >= DECISIVE_Z_OVER_Z0
                                  and out["Zhat_max"] >= DECISIVE_ZHAT)

@@ -123,10 +123,50 @@ def _same_but_orifice(f) -> tuple:
     """What must match for two runs to differ in the orifice only: L, B, D, the grains'
     material and the contact parameters (the walls' friction among them). The fill and the
     final height may differ: the K of each is then also compared over the rows both have."""
-    case = json.loads((ROOT / "reference" / f["case"] / "case.json").read_text())["params"]
+    case = _params(f)
     return (round(f["L"], 6), round(f["B"], 6), round(f["D"], 6),
             json.dumps(case.get("grains", {}), sort_keys=True),
-            json.dumps(case.get("contact", {}), sort_keys=True), case.get("material"))
+            json.dumps(case.get("contact", {}), sort_keys=True), case.get("material"),
+            _recirculating(f))
+
+
+def _params(f) -> dict:
+    return json.loads((ROOT / "reference" / f["case"] / "case.json").read_text())["params"]
+
+
+def _recirculating(f) -> bool:
+    return bool(_params(f).get("drain", {}).get("recirculate", False))
+
+
+def recirculation_check(fs) -> list[str]:
+    """Each recirculating run beside the draining runs of its geometry, orifice and
+    material: K over the rows they share, under both estimators. Re-insertion changes the
+    top boundary (grains rain onto the surface) and holds H; the deep flow below should
+    not notice."""
+    out = []
+    for r in (f for f in fs if _recirculating(f)):
+        key = _same_but_orifice(r)[:-1] + (round(r["b"], 6),)
+        peers = [f for f in fs if not _recirculating(f)
+                 and _same_but_orifice(f)[:-1] + (round(f["b"], 6),) == key]
+        if not peers:
+            continue
+        g = [r] + sorted(peers, key=lambda f: f["case"])
+        lo = max(min(f["Z_data"]) for f in g)
+        hi = min(max(f["Z_data"]) for f in g)
+        out += [f"`{r['case']}` holds H at {_params(r)['geometry']['fill_height'] * 1e3:.0f} mm by "
+                "re-inserting the metered grains; the draining runs of the same geometry, orifice and "
+                f"material over the rows all share (Z = {lo * 1e3:.0f}-{hi * 1e3:.0f} mm):", "",
+                "| run | drain | Q meter (mm²/s) | rows (mm) | K origin, shared rows (mm) | "
+                "K virtual origin, shared rows (mm) |", "| --- | --- | --- | --- | --- | --- |"]
+        for f in g:
+            ko = _common_rows_K(f, lo, hi, False)
+            kv = _common_rows_K(f, lo, hi, True)
+            out.append(f"| {f['case']} | {'recirculating' if f is r else 'draining'} | "
+                       f"{f['Q_meter'] * 1e6:.0f} | {min(f['Z_data']) * 1e3:.0f}-{max(f['Z_data']) * 1e3:.0f} | "
+                       f"{pm(*ko, 1e3)} | {pm(*kv, 1e3)} |")
+        out.append("")
+    return out or ["No committed recirculating run has a draining run of the same geometry, "
+                   "orifice and material.", ""]
 
 
 def _common_rows_K(f, lo, hi, virtual_origin):
@@ -442,6 +482,7 @@ def page() -> str:
              "## The decisive range", "", *decisive(fs),
              "## Realisations (seeds)", "", *seeds(fs),
              "## K against the discharge (orifice pairs)", "", *orifice_pairs(fs),
+             "## Recirculating against draining", "", *recirculation_check(fs),
              "## The layer's closures across the descent windows", "",
              "Each closure (basal friction, the walls' share and mobilised friction, the momentum-flux "
              "share), the layer depth, k_max and the surface angle is tested for a trend against the "

@@ -83,3 +83,19 @@ def test_rows_in_the_noise_do_not_extend_the_reach(rng):
     e = calibrate.compare_estimators(Zn, jn, sn, L)
     assert e["Z_max"] == pytest.approx(Z.max())
     assert e["Z_max_all_rows"] == pytest.approx(0.175)
+
+
+def test_a_virtual_origin_indistinguishable_from_zero_bounds_the_reach(rng):
+    """Rows from a point sink at Z0 = 0 over 18-30 mm with 3 % noise: the fitted Z0 lies
+    within 2 s.e. of zero (or below it), which says only Z0 < Z0 + 2 s.e.; the reach is
+    counted against that bound, so a short run cannot pass as decisive by an infinite
+    Z_max / Z0 (a finite reach, and the rows do not reach 30 such heights)."""
+    Z = np.arange(0.018, 0.030, 0.002)
+    j0 = jmax_cosine_series(Z * K / L ** 2)
+    j = j0 * (1 + 0.03 * rng.standard_normal(Z.size))
+    e = calibrate.compare_estimators(Z, j, 0.03 * j0, L)
+    assert e["Z0"] <= 2 * e["Z0_se"]
+    bound = e["Z0"] + 2 * e["Z0_se"]
+    assert np.isfinite(e["Z_max_over_Z0"])
+    assert e["Z_max_over_Z0"] == pytest.approx(e["Z_max"] / bound, rel=1e-12)
+    assert not e["decisive_range"]
