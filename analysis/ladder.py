@@ -15,6 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
+from dem_cases.case import SCHEMA
+
 
 def weighted_linear_fit(A: np.ndarray, y: np.ndarray, se: np.ndarray) -> dict:
     """Least squares of y = A p weighted by 1/se^2. Standard errors from the covariance,
@@ -36,6 +38,27 @@ def weighted_linear_fit(A: np.ndarray, y: np.ndarray, se: np.ndarray) -> dict:
             "dof": dof, "chi2_dof": chi2 / dof if dof > 0 else float("nan"),
             # Akaike's criterion for Gaussian errors, up to a constant: 2k + chi^2
             "aic": 2 * k + chi2}
+
+
+# the width ladder's orifices are b/L = 0.2 (0.25 for the tall L = 20 D run); a wider one
+# changes K over the same rows (the orifice pair b = 6 D and 9 D at L = 30 D), so it stays out
+LADDER_MAX_B_OVER_L = 0.25
+DEFAULT_SIDE_WALL = SCHEMA["contact"]["side_wall_friction"][1]   # the cases' default
+
+
+def width_ladder_member(fit: dict, params: dict) -> bool:
+    """Whether a run belongs to a width ladder (lambda against L/D at one B/D): a side
+    orifice of at most LADDER_MAX_B_OVER_L of the width, the default side walls, a
+    draining silo (a recirculating one has another top boundary) and deep rows clear of
+    the orifice's near field. The one rule of the campaign report and the results page."""
+    if params is None:
+        return False
+    return (fit.get("geometry") == "side"
+            and fit["b"] / fit["L"] <= LADDER_MAX_B_OVER_L + 1e-9
+            and params["contact"]["side_wall_friction"] == DEFAULT_SIDE_WALL
+            and not params.get("drain", {}).get("recirculate", False)
+            and not str(fit.get("z_min_rule", "default")).startswith("lowered")
+            and math.isfinite(fit.get("K", float("nan"))))
 
 
 def lambda_extrapolation(LD, lam, lam_se) -> dict:

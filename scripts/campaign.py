@@ -34,7 +34,7 @@ from model import kinematic  # noqa: E402
 from model.calibrate import PAPER_LAMBDA  # noqa: E402
 from model.scales import G  # noqa: E402
 
-DEFAULT_SIDE_WALL = SCHEMA["contact"]["side_wall_friction"][1]   # the cases' default
+DEFAULT_SIDE_WALL = ladder.DEFAULT_SIDE_WALL
 # Table 1 of the reference paper: run, B (mm), D (mm), b (mm), mdot (g/s), Q (mm^2/s), Q^, I_max
 PAPER_TABLE1 = [tuple(r.values()) for r in table1()]
 
@@ -70,9 +70,10 @@ def verdicts(run_dirs, fits, tmp):
     D = np.array([f["D"] for f in fits])
     usable = side & ~near & np.isfinite(K["origin"])
 
-    # 1. size ladder: one B/D, default side walls, two widths or more
+    # 1. size ladder: one B/D, two widths or more, of the runs ladder.width_ladder_member admits
     groups = {}
-    for i in np.flatnonzero(usable & (swf == DEFAULT_SIDE_WALL)):
+    members = np.array([ladder.width_ladder_member(f, p) for f, p in zip(fits, params)], bool)
+    for i in np.flatnonzero(members):
         groups.setdefault(round(BD[i], 2), []).append(i)
     ladder_sel = max(groups.values(), key=lambda g: len(set(np.round(LD[g])))) if groups else []
     if len(set(np.round(LD[ladder_sel]))) >= 2:

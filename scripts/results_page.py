@@ -418,7 +418,8 @@ def headlines(fs) -> list[str]:
     rows = []
     ests = ("origin", "virtual origin")
     # 1. lambda's trend with the width at B/D = 5 (the width ladder ref-l<L/D>-b5)
-    widths = sorted((f for f in fs if re.fullmatch(r"ref-l\d+-b5(-tall)?", f["case"])), key=lambda f: f["L"])
+    widths = sorted((f for f in fs if round(f["B"] / f["D"]) == 5 and ladder.width_ladder_member(f, _params(f))),
+                    key=lambda f: (f["L"], f["case"]))
     if len(widths) >= 3:
         cells = []
         for est in ests:

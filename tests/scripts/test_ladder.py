@@ -227,3 +227,19 @@ def test_flux_balance_section_reads_each_runs_crossings(tmp_path):
     assert fb["a"]["crossing_over_outflow_range"] == [0.998, 1.001]
     assert (out_dir / "flux_balance.png").is_file() and "Solid-flux balance" in parts[0]
     assert campaign.flux_balance(runs[2:], fits[2:], out_dir) == ([], [], {})
+
+
+def test_width_ladder_membership_is_one_rule():
+    """The runs a width ladder admits (analysis.ladder.width_ladder_member, used by the
+    campaign report and the results page): a draining side-orifice silo with the default
+    side walls and b/L <= 0.25; each other kind of run is left out for its own reason."""
+    base_fit = {"geometry": "side", "b": 0.006, "L": 0.030, "K": 1.5e-3, "z_min_rule": "default"}
+    base = {"contact": {"side_wall_friction": ladder.DEFAULT_SIDE_WALL}, "drain": {"recirculate": False}}
+    assert ladder.width_ladder_member(base_fit, base)
+    assert ladder.width_ladder_member({**base_fit, "b": 0.0075}, base)          # b/L = 0.25
+    assert not ladder.width_ladder_member({**base_fit, "b": 0.009}, base)       # b/L = 0.3
+    assert not ladder.width_ladder_member({**base_fit, "geometry": "bottom"}, base)
+    assert not ladder.width_ladder_member({**base_fit, "z_min_rule": "lowered to 2 D"}, base)
+    assert not ladder.width_ladder_member(base_fit, {**base, "contact": {"side_wall_friction": 0.0}})
+    assert not ladder.width_ladder_member(base_fit, {**base, "drain": {"recirculate": True}})
+    assert not ladder.width_ladder_member(base_fit, None)
