@@ -653,7 +653,9 @@ def report(run_dir):
     fig_jmax(fit, L, K, out / "jmax.png")
     fig_local_K(fit, out / "local_K.png")
     fig_profiles(F, fit, L, K, Q, out / "W_profiles.png", out / "J_profiles.png")
-    if fit["geometry"] == "side" and any("k" in w for w in windows(F)):
+    # a recirculating drain's layer is fed from above by the re-inserted grains: not drawn
+    recirculating = bool(case["params"]["drain"].get("recirculate", False))
+    if fit["geometry"] == "side" and not recirculating and any("k" in w for w in windows(F)):
         fig_streamlines(F, fit, av, out / "streamlines.png")
         fig_layer_speed(F, fit, av, out / "layer_speed.png")
         fig_qk(F, fit, av, out / "q_k.png")

@@ -154,6 +154,14 @@ def test_recirculating_run_coarse_grains_and_fits(recirc_run):
     assert out.returncode == 0, out.stderr
     fit = json.loads((d / "fit.json").read_text())
     assert "recirculating" in fit["avalanche"]["status"]
+    out = subprocess.run([sys.executable, "scripts/report.py", str(d)], cwd=ROOT, env=env,
+                         capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    # the deep-flow figures, and none of the layer's (its layer is not the paper's)
+    figs = {p.name for p in (d / "report").glob("*.png")}
+    assert {"jmax.png", "W_profiles.png", "J_profiles.png"} <= figs
+    assert not figs & {"streamlines.png", "layer_speed.png", "q_k.png", "depth_surface.png"}
+    assert "not compared" in (d / "report" / "index.html").read_text()
     # the kinematic constant within the literature's 0.5-5 D (the plain pipeline test's
     # bracket, with its sources there)
     assert 0.0005 < fit["K"] < 0.005 and fit["K_stderr"] < 0.3 * fit["K"]
