@@ -17,7 +17,7 @@ ANALYSIS_SRC := $(wildcard analysis/*.py)
 RENDER_SRC   := dem_cases/case.py dem_cases/render.py dem_cases/template/in.silo.tmpl
 CALIBRATIONS := $(wildcard dem_cases/calibration/*.json)
 
-.PHONY: help deps liggghts venv demo run render plateau estimate publish refit-reference reference reference-campaign screenshots reference-versions results-page decomposition crossings coarse-grain fit report campaign calibrate test test-slurm bench step-cost figures clean-case
+.PHONY: help deps liggghts venv demo run render plateau estimate publish refit-reference reference reference-campaign screenshots reference-versions results-page decomposition crossings coarse-grain fit report campaign calibrate test test-slurm bench step-cost mutants figures clean-case
 # The stages' outputs are never deleted as intermediates, yet a missing one is rebuilt: the
 # case's own are named explicitly below (render ... plateau), which keeps them out of make's
 # intermediate class; .PRECIOUS keeps the other cases' (a campaign's) after the build.
@@ -179,6 +179,9 @@ test-slurm: deps
 	    echo "error: slurm-wlm and munge are missing: sudo apt-get install slurm-wlm munge" >&2; exit 1; \
 	  fi; }
 	$(PY) -m pytest -q -rs -m slurm tests/slurm
+
+mutants: deps  ## mutation run: operators and constants of the science modules mutated, their tests run (bench/out/mutants.json)
+	$(PY) scripts/mutants.py
 
 step-cost: deps  ## a drain step's cost at E and E/4 (LIGGGHTS's timing breakdown; ci-tiny, about 2 min)
 	$(PY) scripts/step_cost.py
