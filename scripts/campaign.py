@@ -68,7 +68,10 @@ def verdicts(run_dirs, fits, tmp):
     near = np.array([str(f.get("z_min_rule", "default")).startswith("lowered") for f in fits])
     B = np.array([f["B"] for f in fits])
     D = np.array([f["D"] for f in fits])
-    usable = side & ~near & np.isfinite(K["origin"])
+    # a recirculating run's rows reach far higher than the draining runs' (and K grows with
+    # height): it is compared with its draining peers on the results page, not here
+    recirc = np.array([bool(p and p.get("drain", {}).get("recirculate", False)) for p in params])
+    usable = side & ~near & ~recirc & np.isfinite(K["origin"])
 
     # 1. size ladder: one B/D, two widths or more, of the runs ladder.width_ladder_member admits
     groups = {}
