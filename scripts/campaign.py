@@ -68,10 +68,7 @@ def verdicts(run_dirs, fits, tmp):
     near = np.array([str(f.get("z_min_rule", "default")).startswith("lowered") for f in fits])
     B = np.array([f["B"] for f in fits])
     D = np.array([f["D"] for f in fits])
-    # a recirculating run's rows reach far higher than the draining runs' (and K grows with
-    # height): it is compared with its draining peers on the results page, not here
-    recirc = np.array([bool(p and p.get("drain", {}).get("recirculate", False)) for p in params])
-    usable = side & ~near & ~recirc & np.isfinite(K["origin"])
+    usable = side & ~near & np.isfinite(K["origin"])
 
     # 1. size ladder: one B/D, two widths or more, of the runs ladder.width_ladder_member admits
     groups = {}
@@ -449,6 +446,11 @@ def main(argv=None):
     ap.add_argument("runs", nargs="+")
     ap.add_argument("-o", "--out", default="reports/campaign")
     a = ap.parse_args(argv)
+    # the campaign is of draining silos; a recirculating run (drain.recirculate) holds H and
+    # its rows reach far higher, so it is set beside its draining peers on the results page
+    recirculating = [r for r in a.runs if (Path(r) / "case.json").is_file()
+                     and ladder.case_params(r).get("drain", {}).get("recirculate", False)]
+    a.runs = [r for r in a.runs if r not in recirculating]
     fits = [load_fit(Path(r) / "fit.json") for r in a.runs]
     out = Path(a.out)
     tmp = out.with_name(out.name + ".tmp")
@@ -656,7 +658,9 @@ img{{max-width:100%}}</style></head><body>
 {(f"K = K0 + lambda B: K0 = {affine['K0'] * 1e3:.2f} +- {affine['K0_stderr'] * 1e3:.2f} mm, "
   f"lambda = {affine['lambda']:.3f} +- {affine['lambda_stderr']:.3f} (chi^2/dof {affine['chi2_dof']:.1f}).")
  if affine else "K = K0 + lambda B needs runs at two gaps or more."}
-Numbers in <a href="summary.json">summary.json</a>.</p>
+Numbers in <a href="summary.json">summary.json</a>.{(" Not in this campaign (recirculating drains, compared "
+ "with their draining peers in docs/results.md): " + html.escape(", ".join(Path(r).name for r in recirculating)) + ".")
+ if recirculating else ""}</p>
 {"".join(vparts)}
 {body}
 <h2>Runs in the form of Table 1 (DEM above, the paper's experiments below)</h2>
