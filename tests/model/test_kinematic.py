@@ -173,3 +173,16 @@ def test_dimensional_wrappers_side_and_bottom():
 def test_bad_input_names_parameter(call):
     with pytest.raises(ValueError, match=r"(Z\^|X\^|L|K|Q|J\^max) = "):
         call()
+
+
+def test_image_sum_derivative_is_the_derivative_of_the_image_sum():
+    """dG/dX of the image sum (used for U where the images are summed rather than the
+    cosine series) against a central difference of the image sum of G itself: the sign and
+    the factor of the derivative, at small Z where the image sum is the one used."""
+    from model.kinematic import _images
+    X = np.linspace(-0.95, -0.05, 19)
+    Z = np.full_like(X, 0.02)
+    h = 1e-6
+    fd = (_images(X + h, Z, 3, "G") - _images(X - h, Z, 3, "G")) / (2 * h)
+    # central difference error ~ h^2 G''' ~ 1e-12 x 1e4 here; 1e-6 relative is far above it
+    assert _images(X, Z, 3, "dG") == pytest.approx(fd, rel=1e-6, abs=1e-9)
