@@ -16,8 +16,12 @@ def test_reference_report_rebuilds_from_committed_outputs(tmp_path):
     subprocess.run([sys.executable, "scripts/campaign.py", *map(str, CASES), "-o", str(tmp_path / "rep")],
                    check=True, cwd=ROOT, capture_output=True)
     s = json.loads((tmp_path / "rep" / "summary.json").read_text())
-    assert s["runs"] == [json.loads((c / "fit.json").read_text())["case"] for c in CASES]
-    assert (tmp_path / "rep" / "index.html").is_file()
+    # the campaign is of the draining runs; a recirculating one is named on the page and
+    # compared with its draining peers in docs/results.md
+    recirc = [c for c in CASES if json.loads((c / "case.json").read_text())["params"]["drain"].get("recirculate")]
+    assert s["runs"] == [json.loads((c / "fit.json").read_text())["case"] for c in CASES if c not in recirc]
+    page = (tmp_path / "rep" / "index.html").read_text()
+    assert all(c.name in page for c in recirc)
 
 
 @pytest.mark.parametrize("case", CASES, ids=[c.name for c in CASES])
