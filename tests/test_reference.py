@@ -57,8 +57,13 @@ def test_planned_deep_rows_match_the_measured_ones(case):
     derived = load_case(ROOT / "dem_cases" / "cases" / f"{case.name}.toml").derived
     measured = max(fit["Z_data"])   # the rows used: above z_min, seen often enough
     rule = deep_rows_top(*fit["H_steady"], fit["L"])
-    assert abs(rule - measured) < 0.15 * fit["L"]
     assert measured < derived["deep_rows_top_estimate"] + 0.15 * fit["L"]
+    if derived.get("H_end_estimate") == derived.get("H_start"):
+        # a recirculating drain holds H: its rows end lower, where the current falls below
+        # the row floor J_max/Q = 0.02 (K grows with height), not at the surface rule
+        assert measured < rule
+        return
+    assert abs(rule - measured) < 0.15 * fit["L"]
 
 
 @pytest.mark.parametrize("case", CASES, ids=[c.name for c in CASES])
