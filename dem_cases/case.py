@@ -316,9 +316,9 @@ def steady_rows(params, H, H0, drawdown=None):
 
 def recirculated_drawdown(metered_count, grain_volume, span, gap, c0):
     """The drawdown (m) the metered grains would have made without re-insertion: their
-    volume at the bulk packing c0 over the silo's cross-section span x B."""
-    import numpy as np
-    return np.asarray(metered_count, float) * grain_volume / (span * gap * c0)
+    volume at the bulk packing c0 over the silo's cross-section span x B: the height those
+    grains would fill above a floor at 0 (surface_height_from_count)."""
+    return surface_height_from_count(metered_count, grain_volume, span, gap, c0, 0.0)
 
 
 # Where a recirculating drain re-inserts grains, in heights above fill_height: above the
