@@ -4,9 +4,64 @@ J_max/Q per row, the rows the fit may use, the weighted fit of (4.5) under both 
 Computes and returns only; scripts/fit.py writes the result."""
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
+from analysis.results import Result, quantity
 from model import calibrate
+
+FIT_RULE = (f"rows with Z >= z_min (default max(2 b, 10 D)), {calibrate.ROW_J_RANGE[0]:g} < J_max/Q "
+            f"< {calibrate.ROW_J_RANGE[1]:g}, a bootstrap error, seen in >= "
+            f"{100 * calibrate.MIN_FRAME_SHARE:g} % of the steady frames; J_max over "
+            "each row's own solid-flux discharge; weighted by "
+            "the block-bootstrap errors; K_stderr the larger of the propagated row "
+            "errors (scaled by sqrt(chi^2/dof) when above 1) and the spread of the "
+            "fit repeated on each bootstrap resample, times the instrument's measured "
+            "factor model.calibrate.INSTRUMENT_SE_FACTOR")
+
+
+@dataclass
+class DeepVerdict(Result):
+    """The deep-flow fit of one run (fit.json's top-level deep-flow keys): K of (4.5)
+    through the origin and with a virtual origin Z0, each half of the rows, the residuals'
+    trend, a local K(Z), the rows used and each row's solid flux against the meter."""
+    K: float = quantity("K through the origin, (4.5), weighted", "mm", 1e3)
+    K_se: float = quantity()
+    K_chi2_dof: float = quantity("chi^2/dof of the fit through the origin", fmt=".2f")
+    K_se_rows: float = quantity()          # K_se before the bootstrap and the factor: propagated rows
+    K_se_bootstrap: float = quantity()     # the spread of K over the bootstrap resamples
+    K_se_factor: float = quantity()        # model.calibrate.INSTRUMENT_SE_FACTOR as applied
+    K_virtual_origin: float = quantity("K with a virtual origin", "mm", 1e3)
+    K_virtual_origin_se: float = quantity()
+    K_virtual_origin_chi2_dof: float = quantity("chi^2/dof with a virtual origin", fmt=".2f")
+    Z0: float = quantity("virtual origin Z0", "mm", 1e3, fmt=".2f")
+    Z0_se: float = quantity()
+    estimators: dict = quantity()          # model.calibrate.compare_estimators as it returns it
+    K_lower_half: float = quantity("K through the origin, lower half of the rows", "mm", 1e3)
+    K_lower_half_se: float = quantity()
+    K_upper_half: float = quantity("K through the origin, upper half of the rows", "mm", 1e3)
+    K_upper_half_se: float = quantity()
+    halves_agree: bool | None = quantity("halves agree within 2 combined standard errors")
+    halves_differ_by: float = quantity("upper minus lower half", "mm", 1e3)
+    halves_differ_se: float = quantity()
+    residual_trend_per_m: float = quantity()
+    residual_trend_se: float = quantity()
+    residual_trend_flag: bool = quantity("residuals trend with Z beyond 2 standard errors")
+    z_min: float = quantity("lowest row of the fit", "mm", 1e3, fmt=".1f")
+    z_min_rule: str = quantity()
+    rows_used: int = quantity("rows in the fit")
+    fit_rule: str = quantity()
+    local_K: dict | None = quantity()
+    Z_data: list = quantity()
+    Jmax_data: list = quantity()
+    Jmax_se_data: list = quantity(json="Jmax_se_data")
+    Xmax_data: list = quantity()
+    residual_data: list = quantity()
+    residual_se_data: list = quantity(json="residual_se_data")
+    row_flux_over_meter: list | None = quantity(optional=True)
+    rows_off_meter: int | None = quantity(optional=True)
+    row_flux_over_meter_range: list | None = quantity(optional=True)
 
 
 def row_current(deep, Q):
@@ -23,7 +78,7 @@ def deep_rows(deep, Q, b):
     return full & (Z > 0.5 * b) & calibrate.usable_current(j)
 
 
-def deep_verdict(deep, Q, L, b, D, z_min=None) -> dict:
+def deep_verdict(deep, Q, L, b, D, z_min=None) -> DeepVerdict:
     """The weighted deep-flow fit (model.calibrate.fit_deep_flow) on the rows of fields.h5:
     solid-flux J_max/Q with its block-bootstrap error, rows above z_min (default
     model.calibrate.default_z_min(b, D)) seen in at least a quarter of the steady frames."""
@@ -57,43 +112,30 @@ def deep_verdict(deep, Q, L, b, D, z_min=None) -> dict:
     o, vo = v["origin"], v["virtual_origin"]
     nan = float("nan")
     rows = v["rows"]
-    out = {"K": o["K"], "K_stderr": o["K_se"], "K_chi2_dof": o["chi2_dof"],
-           "K_stderr_rows": o["K_se_rows"], "K_stderr_bootstrap": o.get("K_se_bootstrap", nan),
-           "K_stderr_factor": v["se_factor"],
-           "K_virtual_origin": vo["K"], "K_virtual_origin_stderr": vo["K_se"],
-           "K_virtual_origin_chi2_dof": vo["chi2_dof"],
-           "Z0": vo["Z0"], "Z0_stderr": vo["Z0_se"],
-           # both estimators on each half of the rows, and whether the rows reach far
-           # enough above the virtual origin for the choice not to matter
-           "estimators": v["estimators"],
-           "K_lower_half": (v["lower"] or {}).get("K", nan), "K_lower_half_stderr": (v["lower"] or {}).get("K_se", nan),
-           "K_upper_half": (v["upper"] or {}).get("K", nan), "K_upper_half_stderr": (v["upper"] or {}).get("K_se", nan),
-           "halves_agree": v["halves_agree"], "halves_differ_by": v["halves_differ_by"],
-           "halves_differ_stderr": v["halves_differ_se"],
-           "residual_trend_per_m": o["residual_trend"], "residual_trend_stderr": o["residual_trend_se"],
-           "residual_trend_flag": v["trend_flag"], "z_min": v["z_min"], "z_min_rule": rule,
-           "rows_used": int(rows.sum()),
-           "fit_rule": f"rows with Z >= z_min (default max(2 b, 10 D)), {calibrate.ROW_J_RANGE[0]:g} < J_max/Q "
-                       f"< {calibrate.ROW_J_RANGE[1]:g}, a bootstrap error, seen in >= "
-                       f"{100 * calibrate.MIN_FRAME_SHARE:g} % of the steady frames; J_max over "
-                       "each row's own solid-flux discharge; weighted by "
-                       "the block-bootstrap errors; K_stderr the larger of the propagated row "
-                       "errors (scaled by sqrt(chi^2/dof) when above 1) and the spread of the "
-                       "fit repeated on each bootstrap resample, times the instrument's measured "
-                       "factor model.calibrate.INSTRUMENT_SE_FACTOR",
-           "local_K": {"Z": v["local"]["Z"].tolist(), "K": v["local"]["K"].tolist(),
-                       "K_se": v["local"]["K_se"].tolist(), "window_rows": v["local"]["window"]}
-           if v["local"] else None,
-           "Z_data": deep["Z"][rows].tolist(), "Jmax_data": j[rows].tolist(),
-           "Jmax_se_data": deep["jmax_over_Q_se"][rows].tolist(),
-           "Xmax_data": (deep["Xmax"][rows] / L).tolist(),
-           "residual_data": o["residual"].tolist(), "residual_se_data": o["residual_se"].tolist()}
+    lower, upper = v["lower"] or {}, v["upper"] or {}
+    out = DeepVerdict(
+        K=o["K"], K_se=o["K_se"], K_chi2_dof=o["chi2_dof"],
+        K_se_rows=o["K_se_rows"], K_se_bootstrap=o.get("K_se_bootstrap", nan), K_se_factor=v["se_factor"],
+        K_virtual_origin=vo["K"], K_virtual_origin_se=vo["K_se"], K_virtual_origin_chi2_dof=vo["chi2_dof"],
+        Z0=vo["Z0"], Z0_se=vo["Z0_se"], estimators=v["estimators"],
+        K_lower_half=lower.get("K", nan), K_lower_half_se=lower.get("K_se", nan),
+        K_upper_half=upper.get("K", nan), K_upper_half_se=upper.get("K_se", nan),
+        halves_agree=v["halves_agree"], halves_differ_by=v["halves_differ_by"],
+        halves_differ_se=v["halves_differ_se"],
+        residual_trend_per_m=o["residual_trend"], residual_trend_se=o["residual_trend_se"],
+        residual_trend_flag=v["trend_flag"], z_min=v["z_min"], z_min_rule=rule,
+        rows_used=int(rows.sum()), fit_rule=FIT_RULE,
+        local_K={"Z": v["local"]["Z"].tolist(), "K": v["local"]["K"].tolist(),
+                 "K_se": v["local"]["K_se"].tolist(), "window_rows": v["local"]["window"]}
+        if v["local"] else None,
+        Z_data=deep["Z"][rows].tolist(), Jmax_data=j[rows].tolist(),
+        Jmax_se_data=deep["jmax_over_Q_se"][rows].tolist(), Xmax_data=(deep["Xmax"][rows] / L).tolist(),
+        residual_data=o["residual"].tolist(), residual_se_data=o["residual_se"].tolist())
     if "Q_row_over_meter" in deep:
         r = deep["Q_row_over_meter"][rows]
-        off = np.abs(r - 1) > 0.02
-        out["row_flux_over_meter"] = r.tolist()
-        out["rows_off_meter"] = int(off.sum())
-        out["row_flux_over_meter_range"] = [float(np.nanmin(r)), float(np.nanmax(r))]
+        out.row_flux_over_meter = r.tolist()
+        out.rows_off_meter = int((np.abs(r - 1) > 0.02).sum())
+        out.row_flux_over_meter_range = [float(np.nanmin(r)), float(np.nanmax(r))]
     return out
 
 

@@ -106,10 +106,15 @@ def load_theory(spec: str):
     return theory
 
 
-def _nrms(m, d):
-    m, d = np.asarray(m, float), np.asarray(d, float)
+def nrms(model, data):
+    """Normalised RMS difference sqrt(mean((m - d)^2)) / sqrt(mean(d^2)) over finite pairs
+    (NaN when there are none, or the data are all zero): the harness's one model-vs-DEM
+    distance, for the paper's model (fit.json ``nrms``) and for any scored theory."""
+    m, d = np.asarray(model, float), np.asarray(data, float)
     ok = np.isfinite(m) & np.isfinite(d)
-    return float(np.sqrt(np.mean((m[ok] - d[ok]) ** 2)) / np.sqrt(np.mean(d[ok] ** 2))) if ok.any() else float("nan")
+    if ok.sum() == 0 or not np.any(d[ok]):
+        return float("nan")
+    return float(np.sqrt(np.mean((m[ok] - d[ok]) ** 2)) / np.sqrt(np.mean(d[ok] ** 2)))
 
 
 def score(theory, run: RunData) -> Score:
@@ -128,6 +133,6 @@ def score(theory, run: RunData) -> Score:
     nrms_W = None
     if run.W_rows is not None and callable(getattr(theory, "W", None)):
         XX, ZZ = np.meshgrid(run.X, run.Z)
-        nrms_W = _nrms(theory.W(XX, ZZ), run.W_rows)
+        nrms_W = nrms(theory.W(XX, ZZ), run.W_rows)
     return Score(run.case, getattr(theory, "name", type(theory).__name__), n, chi2_dof,
-                 _nrms(jt, run.j), nrms_W, float(p[1]), trend_se, params, pulls.tolist())
+                 nrms(jt, run.j), nrms_W, float(p[1]), trend_se, params, pulls.tolist())

@@ -15,120 +15,17 @@
 """
 from __future__ import annotations
 
-import math
 import sys
 from pathlib import Path
 
 import numpy as np
 
-from scripts.silo_io import (ROOT, atomic_json, command_line, layer_cells, load_run, nrms,
-                             require_writable, wall_slip_speed, windows)
+from scripts.silo_io import atomic_json, command_line, load_run, require_writable
 
-from analysis import fields as fl  # noqa: E402
-from analysis import stationarity  # noqa: E402
-from model import avalanche, calibrate, kinematic, scales  # noqa: E402
-# the deep-flow verdict lives in analysis.deep_flow; its names stay importable from here
-from analysis.deep_flow import deep_rows, deep_verdict, row_current, row_flux_balance  # noqa: E402,F401
-
-
-def layer_model(L, K, Q, B, D, mu_w, mu0, chi):
-    return avalanche.AvalancheModel(L=L, K=K, Q=Q, B=B, D=D, mu_w=mu_w, mu0=mu0, chi=chi)
-
-
-def model_profiles(m, win):
-    """Model q(x) and k(x) at the DEM stations of one descent window."""
-    sol = m.solve(float(win["attrs"]["H"]))
-    d = m.dimensional(sol)
-    x = win["x"]
-    return (np.interp(x, d["x"], d["q"]), np.interp(x, d["x"], d["k"]), d)
-
-
-def model_surface_angle(m, d):
-    """The model's mean surface angle (rad): the tilted base line at alpha = atan(mu0) plus
-    the mean slope of its free surface z~(x) over the middle 80 % of the line."""
-    x, z = d["x"], d["z"]
-    mid = np.abs(x) < 0.4 * m.ell
-    return m.alpha - math.atan(np.polyfit(x[mid], z[mid], 1)[0])
-
-
-def fit_chi(L, K, Q, B, D, mu_w, mu0, wins):
-    """chi and mu_w of the layer model fitted together to what the layer's closures set,
-    its depth h(x) and its surface slope, over the descent windows (mu0 held): weighted
-    least squares on log chi and log mu_w, each window's h(x) at the DEM stations scaled
-    by its mean depth, each window's surface angle by 1 deg (about its window-to-window
-    scatter in a stationary run). The standard errors come from the Jacobian at the
-    optimum, scaled by the residuals (sqrt of chi^2/dof when above 1); a parameter driven
-    to its bound (chi in [0.02, 50], mu_w in [0.01, 2]) is named in ``at_bound`` and its
-    error is then not meaningful. Returns a dict."""
-    from scipy.optimize import least_squares
-
-    def resid(p):
-        m = layer_model(L, K, Q, B, D, math.exp(p[1]), mu0, math.exp(p[0]))
-        r = []
-        for w in wins:
-            sol = m.solve(float(w["attrs"]["H"]))
-            d = m.dimensional(sol)
-            hd = np.asarray(w["h"], float)
-            ok = hd > 0
-            hm = np.interp(np.asarray(w["x"])[ok], d["x"], d["h"])
-            r.append((hm - hd[ok]) / max(np.mean(hd[ok]), 1e-12) / math.sqrt(max(ok.sum(), 1)))
-            r.append([(model_surface_angle(m, d) - float(w["attrs"]["alpha"])) / math.radians(1.0)])
-        return np.concatenate(r)
-    p0 = np.log([1.0, mu_w])
-    res = least_squares(resid, p0, bounds=(np.log([0.02, 0.01]), np.log([50.0, 2.0])),
-                        x_scale=1.0, diff_step=1e-3)
-    J = res.jac
-    dof = max(len(res.fun) - 2, 1)
-    s2 = max(float(np.sum(res.fun ** 2)) / dof, 1.0)
-    try:
-        cov = np.linalg.inv(J.T @ J) * s2
-        se = np.sqrt(np.diag(cov))
-    except np.linalg.LinAlgError:
-        se = np.array([np.nan, np.nan])
-    chi, mw = float(math.exp(res.x[0])), float(math.exp(res.x[1]))
-    at_bound = [name for name, v, lo, hi in (("chi", chi, 0.02, 50.0), ("mu_w", mw, 0.01, 2.0))
-                if v < 1.02 * lo or v > hi / 1.02]
-    out = {"chi": chi, "chi_se": chi * float(se[0]), "mu_w": mw, "mu_w_se": mw * float(se[1]),
-           "at_bound": at_bound, "chi_optimum": chi, "mu_w_optimum": mw}
-    # a parameter at the optimiser's bound is not a measurement: no value, no error
-    for name in at_bound:
-        out[name] = out[f"{name}_se"] = None
-    return {**out,
-            "mu0_held": mu0, "chi2_dof": float(np.sum(res.fun ** 2)) / dof,
-            "fitted_to": "h(x) and the surface angle of each descent window (mu0 held)"}
-
-
-def _material_key(mat: dict) -> dict:
-    """A material's parameters without the grain diameter: mu(I), with I = gamma-dot D /
-    (P / rho_s)^1/2, and the wall friction are dimensionless, and for grains this stiff
-    (E / (rho_s g D) ~ 1e6) they depend on the size only through I (GDR MiDi 2004), so
-    one calibration serves every D of the material."""
-    grains = {k: v for k, v in mat["grains"].items() if k != "diameter"}
-    return {**mat, "grains": grains}
-
-
-def calibration_for_case(case):
-    """The committed calibration (dem_cases/calibration/*.json) of this case's material
-    (its parameters equal but for the grain diameter), or (None, None)."""
-    import json
-    mat = {"grains": case["params"]["grains"], "contact": case["params"]["contact"],
-           "timestep_fraction": case["params"]["numerics"]["timestep_fraction"]}
-    for path in sorted((ROOT / "dem_cases" / "calibration").glob("*.json")):
-        cal = json.loads(path.read_text())
-        if "material_parameters" in cal and _material_key(cal["material_parameters"]) == _material_key(mat):
-            return cal, str(path.relative_to(ROOT))
-    return None, None
-
-
-def calibrated_mu_w(cal: dict, gap_D: float) -> tuple[float, str]:
-    """The wall friction of a calibration for a silo of gap B = gap_D grain diameters: the
-    friction mobilised along the flow in the confined chute of the nearest gap (the walls
-    mobilise it where it acts), else the calibration's single mu_w."""
-    conf = cal.get("mu_w_confined") or []
-    if conf:
-        w = min(conf, key=lambda c: abs(math.log(c["gap_D"] / gap_D)))
-        return float(w["mu_along"]), f"confined chute at B = {w['gap_D']:g} D"
-    return float(cal["mu_w"]), "calibration mu_w"
+from analysis import layer
+from analysis.deep_flow import deep_rows, deep_verdict, row_flux_balance
+from analysis.scoring import nrms
+from model import calibrate, kinematic, scales
 
 
 def fit_run(run_dir, z_min=None) -> dict:
@@ -146,8 +43,8 @@ def fit_run(run_dir, z_min=None) -> dict:
         raise ValueError(f"{run_dir}: {exc}") from None
     Z, X = deep["Z"], deep["Xhalf"]
     ok = np.zeros(len(Z), bool)
-    ok[np.searchsorted(Z, verdict["Z_data"])] = True
-    K, K_se = verdict["K"], verdict["K_stderr"]
+    ok[np.searchsorted(Z, verdict.Z_data)] = True
+    K, K_se = verdict.K, verdict.K_se
     # the paper's unweighted fit over every complete row above b/2, for comparison
     old = deep_rows(deep, Q, b)
     K_all, K_all_se = calibrate.fit_kinematic_constant(Z[old], deep["Jmax"][old] / Q, L)
@@ -158,12 +55,12 @@ def fit_run(run_dir, z_min=None) -> dict:
     J_model = flow.J(np.clip(XX, -L, 0.0), ZZ)
     out = {
         "case": p["case"]["name"], "geometry": g["orifice"], "L": L, "B": B, "D": D, "b": b,
-        "wall_friction_mobilised": wall_friction_summary(F, c["wall_friction"]),
+        "wall_friction_mobilised": layer.wall_friction_summary(F, c["wall_friction"]),
         "Q": Q, "Q_flux": Q, "Q_velocities": float(at.get("Q_velocity", float("nan"))),
         "Q_meter": float(at["Q_meter"]), "Q_ratio": float(at["Q_ratio"]),
         "H_steady": [float(v) for v in at.get("H_steady", [float("nan")] * 2)],
         "c0": c0, "Hdot": float(at["Hdot"]),
-        **verdict,
+        **verdict.to_json(),
         **(row_flux_balance(deep["Q_row_over_meter"][ok], deep["Q_row_se"][ok] / float(at["Q_meter"]))
            if "Q_row_over_meter" in deep and "Q_row_se" in deep else {}),
         "K_unweighted_all_rows": K_all, "K_unweighted_all_rows_stderr": K_all_se,
@@ -175,327 +72,11 @@ def fit_run(run_dir, z_min=None) -> dict:
         "nrms": {"W": nrms(W_model, deep["W"][ok][:, :len(X)]),
                  "J": nrms(J_model, deep["J"][ok])},
     }
-    wins = [w for w in windows(F) if "k" in w]
-    alphas = [float(w["attrs"]["alpha"]) for w in wins if np.isfinite(w["attrs"]["alpha"])]
-    out["surface_angle_deg"] = float(np.degrees(np.mean(alphas))) if alphas else float("nan")
-    out["surface_angle_deg_windows"] = [float(np.degrees(a)) for a in alphas]
-    if p["drain"].get("recirculate"):
-        # grains re-inserted above the surface feed the layer from above: not the paper's layer
-        out["avalanche"] = {"status": "recirculating drain: the re-inserted grains rain onto the "
-                                      "layer, so it is not compared (deep flow only)"}
-        return out
-    if not wins or not alphas:
-        out["avalanche"] = {"status": "no descent window with a layer profile"}
-        return out
-    if out["surface_angle_deg"] < 5.0:
-        # a flat surface (deep silo, H^ >~ 1: uniform drawdown) has no avalanching layer
-        out["avalanche"] = {"status": f"surface nearly flat ({out['surface_angle_deg']:.1f} deg): "
-                                      "no avalanching layer to compare"}
-        return out
-    mu_w = c["wall_friction"]
-    mu0 = math.tan(math.radians(out["surface_angle_deg"]))
-    alpha = math.atan(mu0)
-    cand = [w for w in wins if float(w["attrs"]["H"]) > 0.5 * L * math.tan(alpha) + 2 * D]
-    stat = stationary_windows([float(w["attrs"]["alpha"]) for w in cand])
-    av = {"mu_w": mu_w, "mu_w_source": "case contact.wall_friction",
-          "mu0": mu0, "mu0_source": "tan(measured surface angle)", "stationarity": stat}
-    if not cand:
-        av["status"] = "every window too close to the orifice for the tilted line"
-        av["windows_used"] = 0
-        out["avalanche"] = av
-        return out
-    cal, cal_path = calibration_for_case(case)
-    out["layer_rheology"] = layer_rheology(F, p["grains"]["density"], D, L, cal)
-    mu0_model = cal["mu0"] if cal else mu0
-    mu_w_model = calibrated_mu_w(cal, B / D)[0] if cal and "mu_w" in cal else mu_w
-    # every quantity a verdict rests on, tested for a trend across the windows; the
-    # verdicts use the windows from which all of them have settled
-    rho_s = p["grains"]["density"]
-    lm_all = layer_momentum(F, cand, rho_s, B, L, D, mu_w_model, mu0_model)
-    settled = window_stationarity(F, cand, lm_all, L, D)
-    out["window_stationarity"] = settled
-    first = settled["verdict_from"]
-    use = cand if first is None else cand[first:]
-    av["windows_used"] = len(use)
-    av["verdict_windows"] = "all (none stationary: no verdict)" if first is None else f"from window {first}"
-    out["layer_momentum"] = layer_momentum(F, use, rho_s, B, L, D, mu_w_model, mu0_model)
-    if out["layer_momentum"] is not None:
-        lm = out["layer_momentum"]
-        lm["closure_verdict"] = lm["largest_gap"] if first is not None else None
-    if cal:
-        # the calibrated rheology: the avalanche is then a prediction; chi and mu_w fitted
-        # (with the calibrated mu0) are a check of the closures, not used by the curves
-        av.update(mu0=cal["mu0"], mu0_source=cal_path, chi=cal["chi"], chi_source=cal_path,
-                  chi_predicted=cal["chi"], chi_predicted_se=cal.get("chi_se"), mu0_fitted=mu0)
-        if "mu_w" in cal:
-            mw, where = calibrated_mu_w(cal, B / D)
-            av.update(mu_w=mw, mu_w_source=f"{cal_path} ({where})")
-        fitted = fit_chi(L, K, Q, B, D, av["mu_w"], av["mu0"], use)
-        av.update(chi_fitted=fitted["chi"], closure_fit=fitted)
-    else:
-        fitted = fit_chi(L, K, Q, B, D, mu_w, mu0, use)
-        # the curves need values: at a bound, the bound's (and the sources say so)
-        av.update(chi=fitted["chi_optimum"], mu_w=fitted["mu_w_optimum"], closure_fit=fitted,
-                  chi_fitted=fitted["chi"],
-                  chi_source="fitted with mu_w to h(x) and the surface angle (no calibration)",
-                  mu_w_source="fitted with chi to h(x) and the surface angle (no calibration)")
-    m = layer_model(L, K, Q, B, D, av["mu_w"], av["mu0"], av["chi"])
-    qm, km, qd, kd, per = [], [], [], [], []
-    for w in use:
-        q_, k_, dm = model_profiles(m, w)
-        qm.append(q_)
-        km.append(k_)
-        qd.append(w["q"])
-        kd.append(w["k"])
-        # the two numbers the layer prediction is judged by, per window: the surface angle
-        # and the peak of k(x), model (no fitted parameter when calibrated) against DEM
-        k_dem = float(np.nanmax(w["k"])) if np.any(np.isfinite(w["k"])) else float("nan")
-        # and the layer's mean depth over the DEM stations (model at the same stations)
-        h_mod = np.interp(w["x"], dm["x"], dm["h"], left=0.0, right=0.0)
-        per.append({"H": float(w["attrs"]["H"]), "angle_dem_deg": math.degrees(float(w["attrs"]["alpha"])),
-                    "angle_model_deg": math.degrees(model_surface_angle(m, dm)),
-                    "k_max_dem": k_dem, "k_max_model": float(np.nanmax(k_)),
-                    "depth_mean_dem": float(np.nanmean(w["h"])), "depth_mean_model": float(np.mean(h_mod))})
-    dang = np.array([x["angle_model_deg"] - x["angle_dem_deg"] for x in per])
-    kr = np.array([x["k_max_model"] / x["k_max_dem"] for x in per])
-    av.update({
-        "per_window": per,
-        "angle_model_minus_dem_deg": float(np.nanmean(dang)),
-        "k_max_model_over_dem": float(np.nanmean(kr)),
-        # the DEM layer's mean depth over the model's, per window (mean over the windows)
-        "depth_dem_over_model": float(np.nanmean([x["depth_mean_dem"] / x["depth_mean_model"]
-                                                  if x["depth_mean_model"] > 0 else np.nan for x in per])),
-        # surface angle within 1.5 deg and k_max within 25 % in the mean, over stationary
-        # windows only (None: no window is stationary, so no verdict)
-        "prediction_matches": (bool(abs(np.nanmean(dang)) <= 1.5 and abs(np.nanmean(kr) - 1) <= 0.25)
-                               if first is not None else None),
-        "Qhat": m.Qhat, "h_a": m.h_a, "S_a": m.S_a,
-        "I_max": scales.max_inertia_number(Q, B, D, av["mu_w"], av["mu0"], av["chi"], c0),
-        "nrms_q": nrms(np.concatenate(qm), np.concatenate(qd)),
-        "nrms_k": nrms(np.concatenate(km), np.concatenate(kd)),
-        # the DEM q from the total downslope flux over the layer (no deep flow subtracted)
-        "nrms_q_flux": (nrms(np.concatenate(qm), np.concatenate([w["q_flux"] for w in use]))
-                        if all("q_flux" in w for w in use) else float("nan")),
-        "H_windows": [float(w["attrs"]["H"]) for w in use],
-        # grains across the layer: the measured mean depth of the windows used, in D
-        "layer_depth_over_D": float(np.nanmean(np.concatenate([w["h"] for w in use]))) / D,
-        "status": "ok",
-    })
-    out["avalanche"] = av
-    out["nrms"].update(q=av["nrms_q"], k=av["nrms_k"])
+    out.update(layer.layer_verdict(case, F, K, Q, B, D, L, c0))
+    av = out["avalanche"]
+    if av.get("status") == "ok":
+        out["nrms"].update(q=av["nrms_q"], k=av["nrms_k"])
     return out
-
-
-def window_stationarity(F, cand, lm, L, D) -> dict:
-    """analysis.stationarity on the descent windows ``cand``: the layer's closures from the
-    momentum balance (``lm``, per window), its mean depth, the peak of k(x) and the surface
-    angle, each against the drawdown since the opening (in L)."""
-    H0 = float(np.asarray(F["timeseries"]["H"])[0])
-    n = len(cand)
-    dd = [(H0 - float(w["attrs"]["H"])) / L for w in cand]
-    q = {"surface_angle_deg": [math.degrees(float(w["attrs"]["alpha"])) for w in cand],
-         "layer_depth_over_D": [float(np.nanmean(w["h"])) / D if np.any(np.isfinite(w["h"])) else float("nan")
-                                for w in cand],
-         "k_max": [float(np.nanmax(w["k"])) if np.any(np.isfinite(w["k"])) else float("nan") for w in cand]}
-    if lm:
-        for k in ("mu_base", "wall_share", "wall_mu_mobilised", "flux_share"):
-            v = [float("nan")] * n
-            for r in lm["windows"]:
-                v[r["window"]] = r[k]
-            q[k] = v
-    return stationarity.windows_stationarity(dd, q)
-
-
-def layer_rheology(F, rho_s, D, L, cal=None) -> dict | None:
-    """The local friction coefficient against the inertia number inside the avalanching
-    layer (fields from output.stresses), the closure (2.14) of the layer model measured
-    where it acts. Per descent window, in the frame of the measured surface slope alpha
-    (downslope t = (cos a, -sin a) towards the orifice wall, normal n = (sin a, cos a)):
-    mu = |t.sigma.n| / n.sigma.n, I = |d u_t / d n| D / (n.sigma.n / rho_s)^1/2, with u_t
-    the downslope velocity and the derivative by central differences on the window grid.
-    Cells: |V - V0| above a tenth of its peak, solid fraction above 0.3, 2 D clear of the
-    side walls. Medians and quartiles of mu in bins of I, and the calibration's mu(I)."""
-    out_I, out_mu = [], []
-    for w in windows(F):
-        if "sigma_xz" not in w or "dspeed" not in w:
-            continue
-        a = float(w["attrs"]["alpha"])
-        if not np.isfinite(a):
-            continue
-        ca, sa = math.cos(a), math.sin(a)
-        _, stn, snn = fl.tilted_stress(w["sigma_xx"], w["sigma_zz"], w["sigma_xz"], a)
-        ut = w["U"] * ca - w["W"] * sa
-        X, Z = F["surface"]["X"], F["surface"]["Zrel"]
-        dz, dx = np.gradient(ut, Z, X)
-        rate = np.abs(sa * dx + ca * dz)
-        xx = np.broadcast_to(X[None, :], ut.shape)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            m = (layer_cells(w) & (snn > 0) & np.isfinite(stn)
-                 & np.isfinite(rate) & (xx > -L + 2 * D) & (xx < -2 * D))
-            I = rate * D / np.sqrt(snn / rho_s)
-            mu = np.abs(stn) / snn
-        out_I.append(I[m])
-        out_mu.append(mu[m])
-    if not out_I:
-        return None
-    I, mu = np.concatenate(out_I), np.concatenate(out_mu)
-    ok = np.isfinite(I) & np.isfinite(mu) & (I > 0)
-    I, mu = I[ok], mu[ok]
-    if I.size < 10:
-        return None
-    edges = np.logspace(np.log10(max(I.min(), 1e-4)), np.log10(I.max()), 7)
-    bins = []
-    for lo, hi in zip(edges[:-1], edges[1:]):
-        q = _quartiles(mu[(I >= lo) & (I <= hi)])
-        if q:
-            Ic = float(np.sqrt(lo * hi))
-            b = {"I_range": [float(lo), float(hi)], **q}
-            if cal:
-                b["mu_calibration"] = float(scales.mu_of_inertia(Ic, cal["mu_s"], cal["mu_2"], cal["I0"]))
-            bins.append(b)
-    return {"cells": int(I.size), "by_I": bins, "I": I.tolist(), "mu": mu.tolist(),
-            "calibration": ({k: cal[k] for k in ("mu_s", "mu_2", "I0")} if cal else None)}
-
-
-ANGLE_TOLERANCE_DEG = fl.ANGLE_TOLERANCE_DEG
-
-
-def stationary_windows(alphas_rad) -> dict:
-    """The stationarity test of the descent windows: the surface has stopped changing from
-    the first window whose angle and every later one's lie within ANGLE_TOLERANCE_DEG of
-    their median, over three windows or more (two windows 3 deg apart would each lie within
-    1.5 deg of their median). ``first`` is None when no such stretch exists. The verdicts
-    rest on window_stationarity, which tests every quantity for a trend."""
-    a = np.degrees(np.asarray(alphas_rad, float))
-    first = fl.stationary_from(a, ANGLE_TOLERANCE_DEG, min_tail=3)
-    return {"angles_deg": a.tolist(), "tolerance_deg": ANGLE_TOLERANCE_DEG, "first": first,
-            "stationary": first is not None}
-
-
-def _quartiles(v):
-    v = np.asarray(v, float)
-    v = v[np.isfinite(v)]
-    if v.size == 0:
-        return None
-    q1, med, q3 = np.percentile(v, [25, 50, 75])
-    return {"median": float(med), "q1": float(q1), "q3": float(q3), "cells": int(v.size)}
-
-
-def wall_friction_summary(F, mu_w_assumed) -> dict | None:
-    """The wall friction the grains mobilise (fields from output.stresses): |tau_w| /
-    sigma_n of the front and back walls, in the deep flow (cells with a measurable normal
-    stress) and in the avalanching layer of each descent window (cells where |V - V0|
-    exceeds a tenth of its peak and the solid fraction a third), against the assumed
-    contact value. Also binned by the slip speed (the deep front layer's speed)."""
-    deep = F["deep"]
-    if "wall_mu" not in deep:
-        return None
-    mu, sn = deep["wall_mu"], deep["wall_sn"]
-    ok = np.isfinite(mu) & (sn > 0)
-    out = {"assumed": float(mu_w_assumed), "deep": _quartiles(mu[ok])}
-    slip = wall_slip_speed(deep)
-    okb = ok & np.isfinite(slip) & (slip > 0)
-    if okb.sum() >= 20:
-        edges = np.percentile(slip[okb], np.linspace(0, 100, 7))
-        out["by_slip_speed"] = [
-            {"slip_speed_range": [float(a), float(b)], **(_quartiles(mu[okb][(slip[okb] >= a) & (slip[okb] <= b)]) or {})}
-            for a, b in zip(edges[:-1], edges[1:])]
-    layer = []
-    for w in windows(F):
-        if "wall_mu" not in w:
-            continue
-        m = layer_cells(w) & np.isfinite(w["wall_mu"]) & (w["wall_sn"] > 0)
-        layer.append(w["wall_mu"][m])
-    if layer:
-        out["layer"] = _quartiles(np.concatenate(layer))
-    return out
-
-
-def layer_momentum(F, use, rho_s, B, L, D, mu_w, mu0) -> dict | None:
-    """The layer's downslope momentum balance (2.21) from DEM terms in each descent window
-    used (``analysis.fields.layer_momentum_balance``), over the stations 2 D clear of the
-    side walls (the whole column, base to surface), and each closure of (2.28) tested on
-    its own. Dividing every term by the
-    hydrostatic overburden rho_s g cos(a) Phi on the base (Phi the column's solid depth)
-    splits the measured slope: tan(a) = G / overburden =
-        mu_base r_base    (basal friction: -T_b / sigma_nn,b, times sigma_nn,b / overburden)
-      + wall              (-F_w / overburden: the walls' share)
-      + flux              (momentum-flux gradient and moving base: inertia and sigma_tt)
-      - residual / overburden.
-    The model's closures are mu_base = mu0 with r_base = 1 (a hydrostatic base), and
-    F_w = -(2 mu_w / B) times the overburden integrated over the layer, i.e. a wall normal
-    stress equal to the hydrostatic overburden (ratio 1) mobilising mu_w. Means over the
-    windows with the standard error of the mean across them (the windows are disjoint
-    stretches of the run)."""
-    per = []
-    for i, w in enumerate(use):
-        if "sigma_xz" not in w or "h" not in w:
-            continue
-        a = float(w["attrs"]["alpha"])
-        if not np.isfinite(a):
-            continue
-        fields = {k: w[k] for k in ("phi", "U", "W", "sigma_xx", "sigma_zz", "sigma_xz",
-                                    "wall_tx", "wall_tz", "wall_sn")}
-        def balance(h):
-            return fl.layer_momentum_balance(F["surface"]["X"], F["surface"]["Zrel"], fields, a, -L / 2,
-                                             0.0, w["x"], w["zsurf"], h, rho_s, B,
-                                             hdot=float(F["attrs"]["Hdot"]))
-        h = np.asarray(w["h"], float)
-        b = balance(h)
-        xs = np.asarray(w["x"])
-        # stations whose whole column, base to surface, lies 2 D clear of the side walls
-        zsf = np.asarray(w["zsurf"], float)
-        x_top = -L / 2 + xs * math.cos(a) + zsf * math.sin(a)
-        x_base = x_top - h * math.sin(a)
-        with np.errstate(invalid="ignore"):
-            m = ((np.minimum(x_top, x_base) > -L + 2 * D) & (np.maximum(x_top, x_base) < -2 * D)
-                 & np.isfinite(b["residual"]) & (b["overburden"] > 0))
-        if m.sum() < 3:
-            continue
-        # where the base is put matters for the basal friction: the same with the base one
-        # D deeper and one D shallower (stations keeping a layer)
-        mu_shift = []
-        for dh in (D, -D):
-            bs = balance(np.where(h + dh > 0.5 * D, h + dh, 0.0))
-            ms = m & np.isfinite(bs["T_b"]) & (bs["sigma_nn_b"] > 0)
-            mu_shift.append(float(-np.sum(bs["T_b"][ms]) / np.sum(bs["sigma_nn_b"][ms])) if ms.sum() >= 3
-                            else float("nan"))
-        S = {k: float(np.sum(b[k][m])) for k in ("G", "F_w", "T_b", "dM_dx", "dMk_dx", "leibniz",
-                                                    "residual", "sigma_nn_b", "overburden",
-                                                    "wall_sn_int", "overburden_int")}
-        ob = S["overburden"]
-        per.append({
-            "window": i, "stations": int(m.sum()),   # index among the windows given
-            "tan_alpha": math.tan(a), "G_over_ob": S["G"] / ob,
-            "mu_base": -S["T_b"] / S["sigma_nn_b"], "r_base": S["sigma_nn_b"] / ob,
-            "mu_base_deeper_by_D": mu_shift[0], "mu_base_shallower_by_D": mu_shift[1],
-            "base_share": -S["T_b"] / ob, "wall_share": -S["F_w"] / ob,
-            "flux_share": (S["dM_dx"] + S["leibniz"]) / ob, "inertia_share": S["dMk_dx"] / ob,
-            "residual_share": S["residual"] / ob, "residual_over_G": S["residual"] / S["G"],
-            "wall_normal_ratio": S["wall_sn_int"] / S["overburden_int"],
-            "wall_mu_mobilised": -S["F_w"] / (2.0 / B * S["wall_sn_int"]) if S["wall_sn_int"] > 0 else float("nan"),
-            "wall_share_model": 2.0 * mu_w / B * S["overburden_int"] / ob,
-            "G_Pa": S["G"] / m.sum(), "F_w_Pa": S["F_w"] / m.sum(), "T_b_Pa": S["T_b"] / m.sum(),
-            "flux_Pa": (S["dM_dx"] + S["leibniz"]) / m.sum(), "residual_Pa": S["residual"] / m.sum(),
-        })
-    if not per:
-        return None
-    keys = [k for k in per[0] if k not in ("window", "stations")]
-    mean = {}
-    for k in keys:
-        v = np.array([p[k] for p in per], float)
-        v = v[np.isfinite(v)]
-        mean[k] = {"mean": float(v.mean()) if v.size else float("nan"),
-                   "se": float(v.std(ddof=1) / math.sqrt(v.size)) if v.size > 1 else float("nan")}
-    # the closure that accounts for the gap between the measured slope and the model's
-    # inertialess slope mu0 + wall_share_model: each term's departure from its closure
-    gaps = {"base": mean["base_share"]["mean"] - mu0,
-            "wall": mean["wall_share"]["mean"] - mean["wall_share_model"]["mean"],
-            "flux": mean["flux_share"]["mean"], "residual": -mean["residual_share"]["mean"]}
-    return {"windows": per, "mean": mean, "mu0_model": mu0, "mu_w_model": mu_w,
-            "slope_model_inertialess": mu0 + mean["wall_share_model"]["mean"],
-            "slope_measured": mean["tan_alpha"]["mean"], "closure_gaps": gaps,
-            "largest_gap": max(gaps, key=lambda k: abs(gaps[k]))}
 
 
 @command_line

@@ -47,15 +47,15 @@ def plateau(run_dir: Path, widths=WIDTHS, quiet=True) -> dict:
             v = deep_verdict(deep, at["Q"], L, b, D)
             j = row_current(deep, at["Q"])
             if heights is None:   # three heights of the first width's rows: low, middle, top
-                zs = np.array(v["Z_data"])
+                zs = np.array(v.Z_data)
                 heights = [float(zs[0]), float(np.median(zs)), float(zs[-1])]
             jz = [float(np.interp(z, deep["Z"][np.isfinite(j)], j[np.isfinite(j)])) for z in heights]
-            out["fits"].append({"width_over_D": w, "K": v["K"], "K_stderr": v["K_stderr"],
-                                "K_virtual_origin": v["K_virtual_origin"],
-                                "K_virtual_origin_stderr": v["K_virtual_origin_stderr"],
+            out["fits"].append({"width_over_D": w, "K": v.K, "K_stderr": v.K_se,
+                                "K_virtual_origin": v.K_virtual_origin,
+                                "K_virtual_origin_stderr": v.K_virtual_origin_se,
                                 "Q": float(at["Q"]), "Q_meter": float(at["Q_meter"]),
-                                "Q_ratio": float(at["Q_ratio"]), "rows_used": v["rows_used"],
-                                "z_min_rule": v["z_min_rule"], "Jmax_over_Q_at": jz})
+                                "Q_ratio": float(at["Q_ratio"]), "rows_used": v.rows_used,
+                                "z_min_rule": v.z_min_rule, "Jmax_over_Q_at": jz})
     out["heights"] = heights
     Ks = np.array([f["K"] for f in out["fits"]])
     out["K_spread"] = float((Ks.max() - Ks.min()) / np.median(Ks))

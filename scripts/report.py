@@ -22,8 +22,11 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from dem_cases.atomic import atomic_write
-from scripts.silo_io import (atomic_json, command_line, layer_cells, load_fit, load_json_output, load_run, require_writable,  # noqa: E402
-                              replace_dir, save_figure, wall_slip_speed, windows)
+from scripts.silo_io import (atomic_json, command_line, load_fit, load_json_output, load_run, require_writable,  # noqa: E402
+                              replace_dir, save_figure)
+
+from analysis.deep_flow import DeepVerdict  # noqa: E402
+from analysis.layer import layer_cells, wall_slip_speed, windows  # noqa: E402
 
 from model import avalanche, calibrate, kinematic  # noqa: E402
 from analysis import fields as afields, stationarity  # noqa: E402
@@ -619,6 +622,9 @@ def write_index(out_dir, fit, figs):
         rows.append(("avalanche comparison", html.escape(av.get("status", "not run"))))
     rows += _momentum_rows(fit.get("layer_momentum"))
     table = "\n".join(f"<tr><th>{html.escape(a)}</th><td>{b}</td></tr>" for a, b in rows)
+    # every labelled quantity of the deep-flow verdict (analysis.deep_flow.DeepVerdict)
+    deep_table = "\n".join(f"<tr><th>{html.escape(a)}</th><td>{html.escape(b)}</td></tr>"
+                           for a, b in DeepVerdict.table(fit))
     body = "\n".join(f'<figure><img src="{f}" alt="{f}"><figcaption>{html.escape(CAPTIONS[f])}'
                      f"</figcaption></figure>" for f in figs)
     page = f"""<!doctype html><html><head><meta charset="utf-8">
@@ -634,6 +640,8 @@ orifice b = {fit['b'] * 1e3:.1f} mm ({fit['geometry']}). Numbers also in <a href
 {body}
 <h2>All numbers</h2>
 <table>{table}</table>
+<h2>The deep-flow fit, quantity by quantity</h2>
+<table>{deep_table}</table>
 </body></html>
 """
     atomic_write(out_dir / "index.html", page)

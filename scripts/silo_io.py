@@ -122,32 +122,3 @@ def replace_dir(tmp, final):
         final.rename(old)
     tmp.rename(final)
     shutil.rmtree(old, ignore_errors=True)
-
-
-def windows(fields) -> list[dict]:
-    s = fields.get("surface", {})
-    return [s[k] for k in sorted(s) if k.startswith("window_")]
-
-
-def layer_cells(w) -> np.ndarray:
-    """The avalanching layer's cells in a descent window: |V - V0| above a tenth of its
-    peak and a solid fraction above 0.3 (none when the window has no finite |V - V0|)."""
-    ds = w.get("dspeed")
-    if ds is None or not np.isfinite(ds).any():
-        return np.zeros(np.shape(w["phi"]), bool)
-    with np.errstate(invalid="ignore"):
-        return (ds > 0.1 * np.nanmax(ds)) & (w["phi"] > 0.3)
-
-
-def wall_slip_speed(deep):
-    """The grains' speed at the front wall (the deep front layer's), else the gap average."""
-    return deep["front"]["speed"] if "front" in deep and "speed" in deep["front"] else deep["speed"]
-
-
-def nrms(model, data):
-    """Normalised RMS difference sqrt(mean((m - d)^2)) / sqrt(mean(d^2)) over finite pairs."""
-    m, d = np.asarray(model, float), np.asarray(data, float)
-    ok = np.isfinite(m) & np.isfinite(d)
-    if ok.sum() == 0 or not np.any(d[ok]):
-        return float("nan")
-    return float(np.sqrt(np.mean((m[ok] - d[ok]) ** 2)) / np.sqrt(np.mean(d[ok] ** 2)))

@@ -116,9 +116,9 @@ def test_fit_script_lowers_z_min_for_a_shallow_run_and_says_so():
     deep = {"Z": Z, "Jmax": j * 8e-4, "jmax_over_Q_se": np.full(Z.size, 0.005),
             "row_frames": np.ones(Z.size), "Xmax": np.full(Z.size, -0.01)}
     v = deep_verdict(deep, 8e-4, L, b, D)
-    assert v["rows_used"] == 4 and v["z_min"] == pytest.approx(Z[-4])
-    assert "lowered from 20.0 mm" in v["z_min_rule"] and "near field" in v["z_min_rule"]
-    assert v["K"] == pytest.approx(K, rel=1e-3)     # exact rows: the fit itself is exact
+    assert v.rows_used == 4 and v.z_min == pytest.approx(Z[-4])
+    assert "lowered from 20.0 mm" in v.z_min_rule and "near field" in v.z_min_rule
+    assert v.K == pytest.approx(K, rel=1e-3)     # exact rows: the fit itself is exact
 
 
 def test_four_rows_give_halves_of_two(rng):

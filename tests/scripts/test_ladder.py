@@ -167,7 +167,7 @@ def test_the_verdict_comes_from_the_largest_width_with_two_grain_sizes(tmp_path)
 
 
 def test_stationarity_of_the_descent_windows():
-    from scripts.fit import stationary_windows
+    from analysis.layer import stationary_windows
     d = np.radians
     # a transient first window, then three within 1.5 deg of their median
     r = stationary_windows(d([18.0, 22.2, 23.1, 22.5]))
@@ -185,7 +185,7 @@ def test_layer_rheology_recovers_a_known_sheared_state():
     # sigma_tn = MU P, and the downslope speed grows linearly along n (shear rate G).
     # Rotated into x, z independently of the code under test (sigma = sum of dyads), it
     # must come back as mu = MU and I = G D / (P / rho_s)^1/2 in every cell.
-    from scripts.fit import layer_rheology
+    from analysis.layer import layer_rheology
     a, P, MU, G, D, L, rho = np.radians(20.0), 50.0, 0.42, 30.0, 1e-3, 0.03, 2450.0
     X = np.linspace(-L + 0.5e-3, -0.5e-3, 30)
     Z = np.linspace(-0.015, 0.005, 21)

@@ -1,8 +1,8 @@
-"""The layer model's chi and mu_w fitted to h(x) and the surface angle (scripts/fit.py)."""
+"""The layer model's chi and mu_w fitted to h(x) and the surface angle (analysis.layer)."""
 import numpy as np
 import pytest
 
-from scripts.fit import fit_chi, layer_model, model_surface_angle
+from analysis.layer import fit_chi, layer_model, model_surface_angle
 
 
 def _windows(m, heights, L):
@@ -33,7 +33,7 @@ def test_chi_and_wall_friction_come_back_from_depth_and_slope():
 def test_calibrated_wall_friction_of_the_nearest_gap():
     """The model's mu_w for a silo is the friction mobilised in the confined chute of the
     nearest gap (in ratio), else the calibration's single value."""
-    from scripts.fit import calibrated_mu_w
+    from analysis.layer import calibrated_mu_w
     cal = {"mu_w": 0.2, "mu_w_confined": [{"gap_D": 4.0, "mu_along": 0.11}, {"gap_D": 5.0, "mu_along": 0.12},
                                           {"gap_D": 8.0, "mu_along": 0.14}]}
     assert calibrated_mu_w(cal, 5.0) == (0.12, "confined chute at B = 5 D")

@@ -1,11 +1,11 @@
-"""The layer momentum summary of scripts/fit.py on a synthetic descent window with a known
+"""The layer momentum summary of analysis.layer on a synthetic descent window with a known
 balance (analysis.synthetic.sliding_layer): the slope split and each closure."""
 import math
 
 import numpy as np
 import pytest
 
-from scripts.fit import layer_momentum
+from analysis.layer import layer_momentum
 from analysis.synthetic import sliding_layer
 
 
