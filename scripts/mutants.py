@@ -1,7 +1,7 @@
 """Mutation run: do the tests catch small bugs planted in the science?
 
     python scripts/mutants.py [--modules model/kinematic.py model/calibrate.py ...]
-                              [--per-module 12] [--seed 1] [--timeout 300]
+                              [--per-module 12] [--seed 1] [--timeout 300] [--jobs 2]
 
 For each module, every arithmetic operator (+ - * / **), comparison (< <= > >=), unary
 minus and numeric constant in its functions is a candidate site; ``--per-module`` of them
@@ -11,6 +11,7 @@ of the repository's packages and tests in a temporary folder (the working tree i
 touched) and the module's own tests (TESTS below) are run there with pytest, without the
 LIGGGHTS runs. A mutant is killed when the tests fail, survives when they pass, and counts
 as a timeout (killed: the mutant made the code hang) past ``--timeout`` seconds.
+``--jobs`` mutants are tested at once, each in its own copy of the tree.
 
 Prints each survivor (module, line, the change) and the kill rate with the wall time, and
 writes them to bench/out/mutants.json. Equivalent mutants (a change that cannot alter any
@@ -20,8 +21,10 @@ from __future__ import annotations
 
 import argparse
 import ast
+import concurrent.futures
 import json
 import os
+import queue
 import random
 import shutil
 import subprocess
@@ -31,7 +34,7 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-COPY = ("analysis", "model", "dem_cases", "scripts", "tests", "pytest.ini", "pyproject.toml")
+COPY = ("analysis", "model", "dem_cases", "scripts", "tests", "reference", "pytest.ini", "pyproject.toml")
 # the tests that speak for each module (fast ones: no LIGGGHTS, no instrument sweep)
 TESTS = {
     "model/kinematic.py": ["tests/model/test_kinematic.py", "tests/model/test_estimators.py"],
@@ -41,6 +44,10 @@ TESTS = {
     "analysis/fields.py": ["tests/analysis/test_fields.py"],
     "analysis/grid.py": ["tests/analysis/test_coarse_grain.py", "tests/analysis/test_synthetic_flow.py"],
     "analysis/stationarity.py": ["tests/analysis/test_stationarity.py"],
+    "model/scales.py": ["tests/model/test_scales.py", "tests/model/test_avalanche.py"],
+    "analysis/deep_flow.py": ["tests/model/test_calibrate.py", "tests/test_regression.py"],
+    "analysis/layer.py": ["tests/analysis/test_layer_closures.py", "tests/analysis/test_layer_momentum.py",
+                          "tests/test_regression.py"],
 }
 SWAP = {ast.Add: ast.Sub, ast.Sub: ast.Add, ast.Mult: ast.Div, ast.Div: ast.Mult, ast.Pow: ast.Mult,
         ast.Lt: ast.LtE, ast.LtE: ast.Lt, ast.Gt: ast.GtE, ast.GtE: ast.Gt}
@@ -140,42 +147,63 @@ def main(argv=None):
     ap.add_argument("--per-module", type=int, default=12)
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--timeout", type=float, default=300.0)
+    ap.add_argument("--jobs", type=int, default=min(2, os.cpu_count() or 1))
     a = ap.parse_args(argv)
     for m in a.modules:
         if m not in TESTS:
             sys.exit(f"error: module {m!r}: allowed are {', '.join(TESTS)}")
     if not 1 <= a.per_module <= 1000:
         sys.exit(f"error: per-module = {a.per_module}: allowed range is [1, 1000]")
+    if not 1 <= a.jobs <= 64:
+        sys.exit(f"error: jobs = {a.jobs}: allowed range is [1, 64]")
     rng = random.Random(a.seed)
     t0 = time.time()
-    results = []
+    # the mutants, drawn per module in order (the same seed draws the same ones)
+    tasks = []
+    for m in a.modules:
+        cands = sites((ROOT / m).read_text())
+        tasks += [(m, s) for s in sorted(rng.sample(cands, min(a.per_module, len(cands))), key=lambda s: s[1])]
+    results = [None] * len(tasks)
     with tempfile.TemporaryDirectory() as tmp:
-        work = Path(tmp)
-        for name in COPY:
-            src = ROOT / name
-            (shutil.copytree if src.is_dir() else shutil.copy2)(src, work / name)
+        works = queue.Queue()
+        for k in range(a.jobs):
+            work = Path(tmp) / f"w{k}"
+            for name in COPY:
+                src = ROOT / name
+                (shutil.copytree if src.is_dir() else shutil.copy2)(src, work / name)
+            works.put(work)
         # the unmutated tests must pass first, else a failure says nothing of a mutant
+        work = works.get()
         for m in a.modules:
             if _run_tests(work, TESTS[m], a.timeout) != "survived":
                 sys.exit(f"error: the tests of {m} fail without a mutant: fix them first")
-        for m in a.modules:
-            path = work / m
-            original = path.read_text()
-            cands = sites(original)
-            chosen = sorted(rng.sample(cands, min(a.per_module, len(cands))), key=lambda s: s[1])
-            for site in chosen:
+        works.put(work)
+
+        def one(i):
+            m, site = tasks[i]
+            work = works.get()
+            try:
+                path = work / m
+                original = path.read_text()
                 path.write_text(mutate(original, site))
                 t = time.time()
                 outcome = _run_tests(work, TESTS[m], a.timeout)
                 path.write_text(original)
-                results.append({"module": m, "line": site[1], "change": site[3], "outcome": outcome,
-                                "seconds": round(time.time() - t, 1)})
-                print(f"{m}:{site[1]} {site[3]}: {outcome} ({results[-1]['seconds']} s)", flush=True)
+            finally:
+                works.put(work)
+            results[i] = {"module": m, "line": site[1], "change": site[3], "outcome": outcome,
+                          "seconds": round(time.time() - t, 1)}
+            print(f"[{sum(r is not None for r in results)}/{len(tasks)}] {m}:{site[1]} {site[3]}: "
+                  f"{outcome} ({results[i]['seconds']} s)", flush=True)
+
+        with concurrent.futures.ThreadPoolExecutor(a.jobs) as pool:
+            list(pool.map(one, range(len(tasks))))
     killed = sum(r["outcome"] in ("killed", "timeout") for r in results)
     wall = time.time() - t0
     summary = {"mutants": len(results), "killed": killed,
                "kill_rate": killed / len(results) if results else float("nan"),
-               "wall_time_s": wall, "seed": a.seed, "per_module": a.per_module, "results": results}
+               "wall_time_s": wall, "seed": a.seed, "per_module": a.per_module, "jobs": a.jobs,
+               "results": results}
     print(f"{killed} of {len(results)} mutants killed ({100 * summary['kill_rate']:.0f} %) in {wall / 60:.1f} min")
     for r in results:
         if r["outcome"] == "survived":
