@@ -14,6 +14,11 @@ CASES    := $(basename $(notdir $(wildcard dem_cases/cases/*.toml)))
 CAMPAIGN := $(basename $(notdir $(shell grep -l '^campaign *= *true' dem_cases/cases/*.toml)))
 MODEL_SRC    := $(wildcard model/*.py)
 ANALYSIS_SRC := $(wildcard analysis/*.py)
+# what each stage runs: a change to the layer's science refits, it does not coarse-grain again
+CG_SRC       := $(addprefix analysis/,coarse_grain.py dumps.py fastparse.py _fastparse.c fields.py fields_io.py grid.py) model/scales.py model/kinematic.py
+FIT_SRC      := scripts/fit.py scripts/silo_io.py $(addprefix analysis/,deep_flow.py layer.py results.py scoring.py stationarity.py fields.py fields_io.py) $(MODEL_SRC)
+REPORT_SRC   := scripts/report.py scripts/silo_io.py $(addprefix analysis/,deep_flow.py layer.py results.py scoring.py stationarity.py fields.py fields_io.py) $(MODEL_SRC)
+CAMPAIGN_SRC := scripts/campaign.py scripts/silo_io.py $(addprefix analysis/,ladder.py verdicts.py results.py fields_io.py) $(MODEL_SRC)
 RENDER_SRC   := dem_cases/case.py dem_cases/render.py dem_cases/template/in.silo.tmpl
 CALIBRATIONS := $(wildcard dem_cases/calibration/*.json)
 
@@ -79,11 +84,11 @@ $(RUNS)/%/in.silo: dem_cases/cases/%.toml $(RENDER_SRC) | $(VENV)/.installed
 $(RUNS)/%/dumps.done: $(RUNS)/%/in.silo dem_cases/run.py | liggghts
 	$(VENV)/bin/silo-run $(RUNS)/$* --np $(NP)
 
-$(RUNS)/%/fields.h5: $(RUNS)/%/dumps.done $(ANALYSIS_SRC)
+$(RUNS)/%/fields.h5: $(RUNS)/%/dumps.done $(CG_SRC)
 	$(VENV)/bin/silo-coarse-grain --case $(RUNS)/$*/case.json --dumps '$(RUNS)/$*/dumps/dump.*.bin' \
 	    --outflow $(RUNS)/$*/outflow.txt -o $@
 
-$(RUNS)/%/fit.json: $(RUNS)/%/fields.h5 scripts/fit.py scripts/silo_io.py analysis/stationarity.py analysis/fields.py $(MODEL_SRC) $(CALIBRATIONS)
+$(RUNS)/%/fit.json: $(RUNS)/%/fields.h5 $(FIT_SRC) $(CALIBRATIONS)
 	$(VENV)/bin/silo-fit $(RUNS)/$*
 
 # the kernel-width plateau (three more coarse-grainings of the dumps): made for the demo
@@ -91,7 +96,7 @@ $(RUNS)/%/fit.json: $(RUNS)/%/fields.h5 scripts/fit.py scripts/silo_io.py analys
 $(RUNS)/%/plateau.json: $(RUNS)/%/dumps.done $(ANALYSIS_SRC) scripts/fit.py scripts/plateau.py | $(VENV)/.installed
 	$(PY) scripts/plateau.py $(RUNS)/$*
 
-$(RUNS)/%/report/index.html: $(RUNS)/%/fit.json scripts/report.py scripts/silo_io.py
+$(RUNS)/%/report/index.html: $(RUNS)/%/fit.json $(REPORT_SRC)
 	$(VENV)/bin/silo-report $(RUNS)/$*
 
 crossings: | $(VENV)/.installed  ## the discharge counted from grains crossing planes (needs the dumps)
@@ -117,7 +122,7 @@ demo: deps
 	@echo "report: $(RUNS)/demo/report/index.html"
 
 # -------------------------------------------------------------------- campaign
-reports/campaign/index.html: $(foreach c,$(CAMPAIGN),$(RUNS)/$(c)/fit.json) scripts/campaign.py analysis/ladder.py scripts/silo_io.py
+reports/campaign/index.html: $(foreach c,$(CAMPAIGN),$(RUNS)/$(c)/fit.json) $(CAMPAIGN_SRC)
 	$(PY) scripts/campaign.py $(foreach c,$(CAMPAIGN),$(RUNS)/$(c)) -o reports/campaign
 
 # with -jN give each run 1 rank (make -j2 campaign NP=1): N runs then share the cores
@@ -201,7 +206,7 @@ screenshots: reports/reference/index.html | $(VENV)/.installed
 	  fi; }
 	$(PY) scripts/screenshots.py reports/reference/index.html $(foreach d,$(REFERENCE),$(d)/report/index.html) -o reports/screenshots
 
-reports/reference/index.html: $(foreach d,$(REFERENCE),$(d)/fit.json) scripts/campaign.py analysis/ladder.py scripts/silo_io.py | $(VENV)/.installed
+reports/reference/index.html: $(foreach d,$(REFERENCE),$(d)/fit.json) $(CAMPAIGN_SRC) | $(VENV)/.installed
 	$(PY) scripts/campaign.py $(REFERENCE) -o reports/reference
 
 figures: venv

@@ -24,10 +24,12 @@ import numpy as np
 
 
 def quantity(label: str | None = None, unit: str = "", scale: float = 1.0, *, json: str | None = None,
-             optional: bool = False, default: Any = MISSING, fmt: str = ".3f"):
+             optional: bool = False, default: Any = MISSING, fmt: str = ".3f", internal: bool = False):
     """A dataclass field with its report label, unit (of the value times ``scale``), the
-    JSON key when it is not the rule's, and whether it may be absent (None)."""
-    md = {"label": label, "unit": unit, "scale": scale, "json": json, "optional": optional, "fmt": fmt}
+    JSON key when it is not the rule's, whether it may be absent (None), and whether it is
+    kept for the caller only (``internal``: indices for the figures, never written)."""
+    md = {"label": label, "unit": unit, "scale": scale, "json": json, "optional": optional, "fmt": fmt,
+          "internal": internal}
     if optional and default is MISSING:
         default = None
     return field(default=default, metadata=md)
@@ -64,7 +66,7 @@ class Result:
         out = {}
         for f in dataclasses.fields(self):
             v = getattr(self, f.name)
-            if v is None and f.metadata.get("optional"):
+            if f.metadata.get("internal") or (v is None and f.metadata.get("optional")):
                 continue
             out[f.metadata.get("json") or json_name(f.name)] = _plain(v)
         return out

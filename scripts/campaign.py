@@ -26,6 +26,7 @@ import numpy as np  # noqa: E402
 from scipy.optimize import curve_fit  # noqa: E402
 
 from analysis import ladder  # noqa: E402
+from analysis import verdicts as av  # noqa: E402
 from scripts.silo_io import atomic_json, command_line, load_fit, replace_dir, save_figure  # noqa: E402
 
 from dem_cases.case import SCHEMA  # noqa: E402
@@ -40,11 +41,6 @@ PAPER_TABLE1 = [tuple(r.values()) for r in table1()]
 
 
 # ------------------------------------------------------------------ verdicts
-def _within_paper_2se(LD, lam, lam_se) -> list[float]:
-    """The widths L/D whose lambda is within two of its standard errors of the paper's."""
-    return [float(x) for x, l_, s_ in zip(LD, lam, lam_se) if abs(l_ - PAPER_LAMBDA) <= 2 * s_]
-
-
 def _fmt(v, se, scale=1.0, digits=3):
     if v is None or not math.isfinite(v):
         return "-"
@@ -53,67 +49,40 @@ def _fmt(v, se, scale=1.0, digits=3):
 
 
 def verdicts(run_dirs, fits, tmp):
-    """The size ladder, the K-B-D question and the side-wall control, each where the runs
-    allow it: figures, HTML paragraphs and the numbers for summary.json."""
+    """The size ladder, the K-B-D question and the side-wall control (analysis.verdicts),
+    each where the runs allow it: figures, HTML paragraphs and the numbers for summary.json."""
     params = [ladder.case_params(d) if (Path(d) / "case.json").is_file() else None for d in run_dirs]
     figs, parts, out = [], [], {}
-    LD = np.array([f["L"] / f["D"] for f in fits])
-    BD = np.array([f["B"] / f["D"] for f in fits])
-    swf = np.array([p["contact"]["side_wall_friction"] if p else np.nan for p in params])
-    side = np.array([f["geometry"] == "side" for f in fits])
-    K = {"origin": np.array([f["K"] for f in fits]),
-         "virtual origin": np.array([f.get("K_virtual_origin", np.nan) for f in fits])}
-    Kse = {"origin": np.array([f["K_stderr"] for f in fits]),
-           "virtual origin": np.array([f.get("K_virtual_origin_stderr", np.nan) for f in fits])}
-    near = np.array([str(f.get("z_min_rule", "default")).startswith("lowered") for f in fits])
-    B = np.array([f["B"] for f in fits])
-    D = np.array([f["D"] for f in fits])
-    usable = side & ~near & np.isfinite(K["origin"])
+    t = av.RunTable(fits, params)
+    LD, BD, B, D, K, Kse, swf = t.LD, t.BD, t.B, t.D, t.K, t.K_se, t.side_wall
 
     # 1. size ladder: one B/D, two widths or more, of the runs ladder.width_ladder_member admits
-    groups = {}
-    members = np.array([ladder.width_ladder_member(f, p) for f, p in zip(fits, params)], bool)
-    for i in np.flatnonzero(members):
-        groups.setdefault(round(BD[i], 2), []).append(i)
-    ladder_sel = max(groups.values(), key=lambda g: len(set(np.round(LD[g])))) if groups else []
-    if len(set(np.round(LD[ladder_sel]))) >= 2:
-        sel = np.array(sorted(ladder_sel, key=lambda i: LD[i]))
-        res = {"cases": [fits[i]["case"] for i in sel], "B_over_D": float(BD[sel[0]]),
-               "L_over_D": LD[sel].tolist()}
+    lad = av.size_ladder(t)
+    if lad is not None:
+        sel = np.array(lad.members)
+        res = lad.to_json()
         fig, ax = plt.subplots(figsize=(5, 3.6))
         xx = np.linspace(LD[sel].min() * 0.8, 130, 100)
-        for (name, k), st in zip(K.items(), ("ko", "gs")):
-            lam, lam_se = k[sel] / B[sel], Kse[name][sel] / B[sel]
+        for name, st in zip(K, ("ko", "gs")):
+            lam, lam_se = np.array(res[name]["lambda"]), np.array(res[name]["lambda_stderr"])
             ok = np.isfinite(lam) & np.isfinite(lam_se) & (lam_se > 0)
-            res[name] = {"lambda": lam.tolist(), "lambda_stderr": lam_se.tolist()}
             ax.errorbar(LD[sel][ok] + (0.6 if st == "gs" else 0), lam[ok], yerr=lam_se[ok], fmt=st,
                         ms=4, capsize=2, label=f"DEM, K {name}")
-            if len(set(np.round(LD[sel][ok]))) >= 2:
-                ex = ladder.lambda_extrapolation(LD[sel][ok], lam[ok], lam_se[ok])
-                res[name]["extrapolation"] = ex
+            ex = res[name].get("extrapolation")
+            if ex:
                 ax.plot(xx, ex["lambda_inf"] + ex["a"] / xx, st[0] + "-", lw=0.8,
                         label=f"{ex['lambda_inf']:.3f} {'-' if ex['a'] < 0 else '+'} {abs(ex['a']):.2f} D/L")
-                res[name]["L_over_D_within_paper_2se"] = _within_paper_2se(LD[sel][ok], lam[ok], lam_se[ok])
         # the other gaps with two widths or more: the same fit, drawn beside the ladder
-        others = {}
+        others = res.get("other_gaps") or {}
         other_colours = itertools.cycle(("tab:red", "tab:purple", "tab:orange", "tab:brown", "tab:pink"))
-        for bd, g in sorted(groups.items()):
-            g = np.array(sorted(g, key=lambda i: LD[i]))
-            if bd == round(BD[sel[0]], 2) or len(set(np.round(LD[g]))) < 2:
-                continue
-            lam, lam_se = K["origin"][g] / B[g], Kse["origin"][g] / B[g]
-            ex = ladder.lambda_extrapolation(LD[g], lam, lam_se)
-            others[str(bd)] = {"cases": [fits[i]["case"] for i in g], "L_over_D": LD[g].tolist(),
-                               "lambda": lam.tolist(), "lambda_stderr": lam_se.tolist(),
-                               "extrapolation": ex,
-                               "L_over_D_within_paper_2se": _within_paper_2se(LD[g], lam, lam_se)}
+        for bd, o in others.items():
+            g = np.array(lad.other_members[bd])
+            ex = o["extrapolation"]
             c = next(other_colours)
-            ax.errorbar(LD[g] - 0.6, lam, yerr=lam_se, fmt="^", color=c, ms=4, capsize=2,
-                        label=f"DEM, B/D = {bd:g}, K origin")
+            ax.errorbar(LD[g] - 0.6, o["lambda"], yerr=o["lambda_stderr"], fmt="^", color=c, ms=4, capsize=2,
+                        label=f"DEM, B/D = {float(bd):g}, K origin")
             ax.plot(xx, ex["lambda_inf"] + ex["a"] / xx, ":", color=c, lw=0.8,
                     label=f"{ex['lambda_inf']:.3f} {'-' if ex['a'] < 0 else '+'} {abs(ex['a']):.2f} D/L")
-        if others:
-            res["other_gaps"] = others
         ax.axhline(PAPER_LAMBDA, color="b", ls="--", lw=0.8, label=f"paper, {PAPER_LAMBDA} (L/D = 79-120)")
         ax.axvspan(79, 120, color="b", alpha=0.07)
         ax.set_xlabel("L / D")
@@ -171,29 +140,13 @@ def verdicts(run_dirs, fits, tmp):
     # finite-size effects); every other width with two gaps or more is fitted and drawn
     # beside it (at one grain size a gap series: K = lambda B against K = kappa D, i.e. K
     # growing with B or not)
-    groups = {}
-    for i in np.flatnonzero(usable & (swf == DEFAULT_SIDE_WALL)):
-        groups.setdefault(round(LD[i]), []).append(i)
-    series = {ld: np.array(sorted(g, key=lambda i: (B[i], D[i])))
-              for ld, g in sorted(groups.items()) if len(set(np.round(BD[g], 2))) >= 2}
-    kbd = None
-    for ld, g in sorted(series.items(), reverse=True):
-        if len(set(B[g])) >= 2 and len(set(D[g])) >= 2 and len(g) >= 3:
-            kbd = ld
-            break
-    fits_by_ld = {}
-    for ld, g in series.items():
-        res = {"L_over_D": ld, "cases": [fits[i]["case"] for i in g],
-               "B_over_D": BD[g].tolist(), "grain_sizes": len(set(D[g]))}
-        for name in K:
-            ok = np.isfinite(K[name][g]) & np.isfinite(Kse[name][g])
-            if ok.sum() >= 2:
-                res[name] = ladder.scaling_models(B[g][ok], D[g][ok], K[name][g][ok], Kse[name][g][ok])
-        fits_by_ld[ld] = res
-    if kbd is not None:
-        out["K_B_D"] = dict(fits_by_ld[kbd])
+    kb = av.k_b_d(t)
+    series = {ld: np.array(g) for ld, g in kb.series.items()} if kb else {}
+    fits_by_ld = kb.by_L_over_D if kb else {}
+    kbd = kb.verdict_L_over_D if kb else None
+    if kb is not None:
+        out["K_B_D"] = kb.to_json()
     if fits_by_ld:
-        out.setdefault("K_B_D", {})["by_L_over_D"] = {str(ld): r for ld, r in fits_by_ld.items()}
         fig, axes = plt.subplots(1, 2, figsize=(8.6, 3.6), gridspec_kw={"wspace": 0.32})
         # colour: the width; marker: the grain size; filled: K through the origin, open:
         # with a virtual origin (drawn 0.08 to the right)
@@ -259,31 +212,21 @@ def verdicts(run_dirs, fits, tmp):
                          + "\n".join(rows) + "</table>")
 
     # 3. side-wall control: pairs differing only in contact.side_wall_friction
-    pairs = []
-    for i in range(len(fits)):
-        for j in range(i + 1, len(fits)):
-            if params[i] and params[j] and ladder.differing_parameters(params[i], params[j]) == ["contact.side_wall_friction"]:
-                pairs.append((i, j) if swf[i] > swf[j] else (j, i))
+    pairs = av.side_wall_pairs(t)
     if pairs:
-        res = []
+        res = av.side_wall_control(t, run_dirs, pairs)
         fig, axes = plt.subplots(1, 2, figsize=(8, 3.4))
-        for i, j in pairs:
-            row = {}
+        import h5py
+        for (i, j), row in zip(pairs, res):
             for k, lab in ((i, "rough"), (j, "smooth")):
                 f = fits[k]
-                wl = ladder.wall_layer(Path(run_dirs[k]) / "fields.h5", f["z_min"])
-                row[lab] = {"case": f["case"], "side_wall_friction": float(swf[k]), "K": f["K"],
-                            "K_stderr": f["K_stderr"], "Xmax_mean": float(np.mean(f["Xmax_data"])),
-                            "wall_layer": wl}
                 st = "o-" if lab == "rough" else "s--"
                 axes[0].plot(np.array(f["Z_data"]) * 1e3, f["Xmax_data"], st, ms=3,
                              label=f"{f['case']} (side walls mu = {swf[k]:g})")
-                import h5py
                 with h5py.File(Path(run_dirs[k]) / "fields.h5") as h:
                     Z, X, W = h["deep/Z"][:], h["deep/X"][:], h["deep/W"][:]
                 zi = int(np.argmin(np.abs(Z - np.median(f["Z_data"]))))
                 axes[1].plot(X * 1e3, -W[zi] * 1e3, st, ms=3, label=f"mu = {swf[k]:g}, Z = {Z[zi] * 1e3:.0f} mm")
-            res.append(row)
         axes[0].set_xlabel("Z (mm)")
         axes[0].set_ylabel("X_max / L")
         axes[0].legend(fontsize=6)

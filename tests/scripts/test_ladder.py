@@ -243,3 +243,26 @@ def test_width_ladder_membership_is_one_rule():
     assert not ladder.width_ladder_member(base_fit, {**base, "contact": {"side_wall_friction": 0.0}})
     assert not ladder.width_ladder_member(base_fit, {**base, "drain": {"recirculate": True}})
     assert not ladder.width_ladder_member(base_fit, None)
+
+
+def test_the_verdicts_compute_without_the_campaign_script(tmp_path):
+    """analysis.verdicts alone (no figures): a ladder at B = 5 D with lambda = 0.3 + 2 D/L
+    exactly gives lambda_inf = 0.3 and a = 2 to rounding, its members by L/D; at L = 30 D
+    a second gap with K = lambda B prefers K = lambda B; the smooth-walled copy is the
+    side-wall pair. Nothing is drawn."""
+    from analysis import verdicts as av
+    runs = [_fake_run(tmp_path / f"l{LD}", f"l{LD}", LD * 1e-3, 0.005, 0.001, (0.3 + 2 / LD) * 0.005, 1e-5)
+            for LD in (60, 30, 45)]
+    runs.append(_fake_run(tmp_path / "b8", "b8", 0.030, 0.008, 0.001, (0.3 + 2 / 30) * 0.008, 1e-5))
+    runs.append(_fake_run(tmp_path / "sw0", "sw0", 0.030, 0.005, 0.001, 1.6e-3, 1e-5, swf=0.0))
+    fits = [json.loads((r / "fit.json").read_text()) for r in runs]
+    t = av.RunTable(fits, [ladder.case_params(r) for r in runs])
+    lad = av.size_ladder(t)
+    assert lad.cases == ["l30", "l45", "l60"] and lad.members == [1, 2, 0]
+    ex = lad.to_json()["origin"]["extrapolation"]
+    assert ex["lambda_inf"] == pytest.approx(0.3, abs=1e-9) and ex["a"] == pytest.approx(2.0, abs=1e-7)
+    assert "members" not in lad.to_json()                  # indices stay with the caller
+    kb = av.k_b_d(t)
+    assert kb.to_json()["by_L_over_D"]["30"]["origin"]["preferred"] == "K = lambda B"
+    assert kb.verdict_L_over_D is None                     # one grain size: no verdict width
+    assert av.side_wall_pairs(t) == [(1, 4)]
