@@ -48,7 +48,8 @@ help:  ## list the targets
 	@echo "make bench                benchmarks (speed-ups and throughputs measured in one run)"
 	@echo "make screenshots          the reference reports rendered in headless Chromium (reports/screenshots/)"
 	@echo "make figures              model figures (paper figures 2 and 4) in reports/model/"
-	@echo "make calibrate            mu(I) calibration of the material (writes dem_cases/calibration/glass.json)"
+	@echo "make calibrate [MATERIAL=glass]  mu(I) calibration of a material (writes dem_cases/calibration/<MATERIAL>.json;"
+	@echo "                           glass-jop: the search for the paper's glass beads first, every point kept)"
 	@echo "cases: $(CASES)"
 	@echo "campaign: $(CAMPAIGN)"
 
@@ -167,8 +168,9 @@ reference-versions: | $(VENV)/.installed
 
 # ----------------------------------------------------------------- calibration
 # regenerates the committed dem_cases/calibration/glass.json (shear cell, chutes, confined chutes: about 25 min on 2 cores)
+MATERIAL ?= glass
 calibrate: deps
-	$(PY) scripts/calibrate.py dem_cases/calibration/glass.toml --write
+	$(PY) scripts/calibrate.py dem_cases/calibration/$(MATERIAL).toml --write
 
 # ------------------------------------------------------------------ checks
 test: deps

@@ -31,6 +31,8 @@ import tomllib
 from concurrent.futures import ThreadPoolExecutor, as_completed
 from pathlib import Path
 
+import numpy as np
+
 from .case import C_ESTIMATE, CaseError, load_case
 from .render import TEMPLATE, WALL_FORCE_VARIABLES, atomic_write, next_prime, render_template
 from .run import RunError, liggghts_command
@@ -46,9 +48,9 @@ def load_calibration(path) -> dict:
     if not path.is_file():
         raise CaseError(f"calibration file {path} does not exist")
     raw = tomllib.loads(path.read_text())
-    if "calibration" not in raw or not set(raw) <= {"calibration", "shear", "confined"}:
-        raise CaseError(f"{path}: expected a table [calibration] and the optional tables [shear] "
-                        f"and [confined], got {sorted(raw)}")
+    if "calibration" not in raw or not set(raw) <= {"calibration", "shear", "confined", "search"}:
+        raise CaseError(f"{path}: expected a table [calibration] and the optional tables [shear], "
+                        f"[confined] and [search], got {sorted(raw)}")
     c = _checked_table(raw["calibration"], "calibration", KEYS)
     inc = c["inclinations"]
     if not inc or any(isinstance(a, bool) or not isinstance(a, (int, float)) or not 5 <= a <= 45 for a in inc):
@@ -73,7 +75,66 @@ def load_calibration(path) -> dict:
             raise CaseError(f"confined.gaps = {confined['gaps']!r}: gaps in [2, 30] grain diameters expected")
         if not 5 <= confined["inclination"] <= 60:
             raise CaseError(f"confined.inclination = {confined['inclination']}: allowed range [5, 60] degrees")
-    return {"cal": c, "case": case, "path": str(path), "shear": shear, "confined": confined}
+    search = None
+    if "search" in raw:
+        if shear is None:
+            raise CaseError(f"{path}: a [search] needs the [shear] table (its cells measure each point)")
+        search = check_search(raw["search"])
+    return {"cal": c, "case": case, "path": str(path), "shear": shear, "confined": confined, "search": search}
+
+
+# [search]: the material search (analysis.material_search), see its docstring
+SEARCH_KEYS = {"parameters": list, "lower": list, "upper": list, "start": list, "inertia": list,
+               "tolerance": float, "max_points": int}
+SEARCHABLE = ("friction", "rolling_friction", "restitution", "poisson_ratio")
+
+
+def check_search(t: dict) -> dict:
+    """The [search] table, checked: the parameters searchable and distinct, the bounds
+    ordered, each start point inside them, inertia numbers in [0.001, 1], the tolerance
+    in (0, 0.2] and max_points at least the start points and at most 50."""
+    for k in t:
+        if k not in SEARCH_KEYS:
+            raise CaseError(f"unknown key search.{k}; allowed keys are {', '.join(SEARCH_KEYS)}")
+    for k in SEARCH_KEYS:
+        if k not in t:
+            raise CaseError(f"missing required key search.{k}")
+    names = t["parameters"]
+    if not names or len(set(names)) != len(names) or any(n not in SEARCHABLE for n in names):
+        raise CaseError(f"search.parameters = {names!r}: distinct names among {', '.join(SEARCHABLE)}")
+    n = len(names)
+    lo, hi = (np.asarray(t[k], float) for k in ("lower", "upper"))
+    if lo.shape != (n,) or hi.shape != (n,) or not np.all(lo < hi):
+        raise CaseError(f"search.lower = {t['lower']!r}, search.upper = {t['upper']!r}: one bound per "
+                        f"parameter ({n}), each lower below its upper")
+    for s in t["start"]:
+        s = np.asarray(s, float)
+        if s.shape != (n,) or np.any(s < lo) or np.any(s > hi):
+            raise CaseError(f"search.start point {s.tolist()}: {n} values within [{t['lower']}, {t['upper']}]")
+    if not t["inertia"] or any(isinstance(i, bool) or not isinstance(i, (int, float)) or not 1e-3 <= i <= 1.0
+                               for i in t["inertia"]):
+        raise CaseError(f"search.inertia = {t['inertia']!r}: inertia numbers in [0.001, 1] expected")
+    if not (isinstance(t["tolerance"], (int, float)) and 0 < t["tolerance"] <= 0.2):
+        raise CaseError(f"search.tolerance = {t['tolerance']!r}: allowed range is (0, 0.2]")
+    if not (isinstance(t["max_points"], int) and len(t["start"]) <= t["max_points"] <= 50):
+        raise CaseError(f"search.max_points = {t['max_points']!r}: allowed range is "
+                        f"[{len(t['start'])} (the start points), 50]")
+    return dict(t)
+
+
+def with_contact(case, overrides: dict):
+    """The case with some [contact] values replaced (each checked against the schema's
+    range), its derived values recomputed: a point of a material search."""
+    import copy
+
+    from .case import SCHEMA, Case, _check_value, derive
+    p = copy.deepcopy(case.params)
+    for k, v in overrides.items():
+        if k not in SCHEMA["contact"]:
+            raise CaseError(f"unknown key contact.{k}; allowed keys are {', '.join(SCHEMA['contact'])}")
+        p["contact"][k] = _check_value("contact", k, float(v), SCHEMA["contact"][k][0])
+    lines = "\n".join(f"# contact.{k} = {p['contact'][k]!r}" for k in sorted(overrides))
+    return Case(params=p, derived=derive(p), source=case.source + "\n" + lines + "\n", path=None)
 
 
 # [shear]: the pressure-imposed plane shear cell (dem_cases/template/in.shear.tmpl)
@@ -363,11 +424,12 @@ def run_chute(run_dir, np_=1, quiet=False) -> Path:
     return done
 
 
-def run_family(cal_path, out_dir, np_=1, jobs=2, quiet=False) -> dict:
+def run_family(cal_path, out_dir, np_=1, jobs=2, quiet=False, info=None) -> dict:
     """Render and run every run of a calibration: the periodic chutes, the confined
     chutes ([confined]) and the shear cells ([shear]), ``jobs`` at a time, the longest
-    (slowest shear) first. Returns their directories by kind."""
-    info = load_calibration(cal_path)
+    (slowest shear) first. Returns their directories by kind. ``info`` (load_calibration's,
+    its case possibly changed by with_contact) replaces reading ``cal_path``."""
+    info = info or load_calibration(cal_path)
     out_dir = Path(out_dir)
     dirs = {"chute": [], "confined": [], "shear": []}
     for theta in info["cal"]["inclinations"]:
@@ -385,11 +447,18 @@ def run_family(cal_path, out_dir, np_=1, jobs=2, quiet=False) -> dict:
             render_shear(info, float(i), d)
             dirs["shear"].append(d)
     every = dirs["shear"] + dirs["chute"] + dirs["confined"]
-    pending = [d for d in every if not chute_done(d)]
     if not quiet:
-        print(f"[calibration] {len(pending)} of {len(every)} runs to do ({len(dirs['chute'])} chutes, "
-              f"{len(dirs['confined'])} confined chutes, {len(dirs['shear'])} shear cells), {jobs} at a time",
-              flush=True)
+        print(f"[calibration] {sum(not chute_done(d) for d in every)} of {len(every)} runs to do "
+              f"({len(dirs['chute'])} chutes, {len(dirs['confined'])} confined chutes, "
+              f"{len(dirs['shear'])} shear cells), {jobs} at a time", flush=True)
+    run_all(every, np_, jobs, quiet)
+    return dirs
+
+
+def run_all(dirs, np_=1, jobs=2, quiet=False):
+    """Run every rendered chute, shear-cell or slide in ``dirs`` not already done, ``jobs``
+    at a time in the order given (put the slowest first), with progress and wall time."""
+    pending = [d for d in dirs if not chute_done(d)]
     t0 = time.time()
     with ThreadPoolExecutor(max_workers=jobs) as ex:
         futs = [ex.submit(run_chute, d, np_, quiet) for d in pending]
@@ -398,7 +467,6 @@ def run_family(cal_path, out_dir, np_=1, jobs=2, quiet=False) -> dict:
             if not quiet:
                 el = time.time() - t0
                 print(f"[calibration] {k} of {len(pending)} runs done, wall {el / 60:.1f} min", flush=True)
-    return dirs
 
 
 def main(argv=None):

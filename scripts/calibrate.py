@@ -1,6 +1,8 @@
 """mu(I) calibration of a silo material from its own inclined-flow DEM runs.
 
     python scripts/calibrate.py dem_cases/calibration/glass.toml [-o runs/calibration/glass] [--write]
+    make calibrate MATERIAL=glass-jop
+
 
 Runs the chute family (dem_cases.chute), measures depth profiles (solid fraction,
 velocity, shear rate, pressure and shear stress with kinetic and contact parts, inertia
@@ -11,11 +13,18 @@ friction of the smooth front/back walls is measured on a layer sliding down a pl
 the wall material. Writes calibration.json and
 figures in the output folder; with --write also dem_cases/calibration/<name>.json, the
 committed values that the reports use for every case of the same material.
+
+A calibration with a [search] table (analysis.material_search) first searches the contact
+parameters for the target mu(I) with shear cells only, keeping every evaluated point in
+dem_cases/calibration/<name>-search.json as it is measured (a rerun reuses them), then
+runs the whole family at the best point; its calibration JSON carries the search.
 """
 from __future__ import annotations
 
 import argparse
+import json
 import math
+import time
 from pathlib import Path
 
 import matplotlib
@@ -26,11 +35,72 @@ import numpy as np  # noqa: E402
 
 from scripts.silo_io import ROOT, atomic_json, save_figure  # noqa: E402
 
+from analysis import material_search as ms  # noqa: E402
 from analysis import rheology  # noqa: E402
 from dem_cases import chute  # noqa: E402
+from dem_cases.paper import JOP_MU_I  # noqa: E402
 from model import scales  # noqa: E402
 
 
+
+
+def run_search(info, out: Path, jobs: int, write: bool) -> dict:
+    """The material search of a calibration's [search] table: start points, then the
+    linear model's proposals, each point's shear cells run and measured; the record is
+    written after every point, to dem_cases/calibration/<name>-search.json with ``write``
+    (the committed record a rerun continues), else to <out>/search.json."""
+    s, name = info["search"], info["cal"]["name"]
+    names = s["parameters"]
+    path = ROOT / "dem_cases" / "calibration" / f"{name}-search.json" if write else out / "search.json"
+    out.mkdir(parents=True, exist_ok=True)
+    spec = {"material_from": info["cal"]["material_from"],
+            **{k: s[k] for k in ("parameters", "lower", "upper", "inertia")}}
+    rec = json.loads(path.read_text()) if path.is_file() else {}
+    if rec and rec.get("spec") != spec:
+        raise SystemExit(f"error: {path} was made by another [search] ({rec.get('spec')}); move it aside "
+                         "to search again")
+    rec.update(spec=spec, target={"law": "(3.1)", **JOP_MU_I, "source": "Jop et al. (2005), as quoted in "
+                                  "section 3 of the paper"}, tolerance=s["tolerance"])
+    points = rec.setdefault("points", [])
+    starts = [[float(v) for v in p] for p in s["start"]]
+    status = "max_points reached"
+    while len(points) < s["max_points"]:
+        todo = [p for p in starts if ms.is_new(p, points, s["lower"], s["upper"])]
+        if todo:
+            nxt, why = todo[0], "start point"
+        else:
+            nxt, why = ms.propose(points, s["lower"], s["upper"], s["inertia"]), "linear model's minimum"
+            if not ms.is_new(nxt, points, s["lower"], s["upper"]):
+                status = ("converged: the linear model's minimum is a point already evaluated"
+                          + ("" if ms.best(points)["max_abs_departure"] <= s["tolerance"] else
+                             "; the target is not met within the tolerance anywhere in reach"))
+                break
+        contact = dict(zip(names, nxt))
+        case_p = chute.with_contact(info["case"], contact)
+        info_p = {**info, "case": case_p}
+        d0 = out / "search" / ("p_" + "_".join(f"{n}{v:.4f}" for n, v in contact.items()))
+        dirs = []
+        for i in sorted(s["inertia"]):
+            chute.render_shear(info_p, float(i), d0 / f"shear_I{i:.4f}")
+            dirs.append(d0 / f"shear_I{i:.4f}")
+        print(f"[search] point {len(points) + 1} of at most {s['max_points']} ({why}): "
+              + ", ".join(f"{n} = {v:.4f}" for n, v in contact.items()), flush=True)
+        t0 = time.time()
+        chute.run_all(dirs, 1, jobs)
+        sp = [rheology.shear_cell_point(d) for d in dirs]
+        pt = {"params": nxt, "contact": contact, "proposed_by": why, "wall_time_s": time.time() - t0,
+              "shear_cell": sp, **ms.departures(sp)}
+        points.append(pt)
+        rec["best"] = ms.best(points)["contact"]
+        atomic_json(path, rec)
+        print(f"[search] point {len(points)}: mu - target = "
+              + ", ".join(f"{d:+.3f} (I = {i:.3f})" for d, i in zip(pt["departure"], pt["I"]))
+              + f"; largest {pt['max_abs_departure']:.3f} (tolerance {s['tolerance']}), "
+              f"{pt['wall_time_s'] / 60:.1f} min", flush=True)
+    rec["status"] = status
+    rec["best"] = ms.best(points)["contact"]
+    atomic_json(path, rec)
+    return rec
 
 
 def main(argv=None):
@@ -39,11 +109,20 @@ def main(argv=None):
     ap.add_argument("-o", "--out", default=None)
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--write", action="store_true", help="write dem_cases/calibration/<name>.json")
+    ap.add_argument("--search-only", action="store_true", help="stop after the [search] (its record written)")
     a = ap.parse_args(argv)
     info = chute.load_calibration(a.calibration)
     name = info["cal"]["name"]
     out = Path(a.out or ROOT / "runs" / "calibration" / name)
-    runs = chute.run_family(a.calibration, out, jobs=a.jobs)
+    search = None
+    if info["search"]:
+        search = run_search(info, out, a.jobs, a.write)
+        info["case"] = chute.with_contact(info["case"], search["best"])
+        print(f"[search] {search['status']}; best point " +
+              ", ".join(f"{k} = {v:.4f}" for k, v in search["best"].items()), flush=True)
+        if a.search_only:
+            return
+    runs = chute.run_family(a.calibration, out, jobs=a.jobs, info=info)
     dirs = runs["chute"]
     profiles, points = [], []
     for d in dirs:
@@ -109,6 +188,13 @@ def main(argv=None):
         "mu_w_confined": confined,
         "wall_times_s": {k: [(chute.chute_done(d) or {}).get("wall_time") for d in v] for k, v in runs.items()},
     }
+    if search:
+        # the target, each evaluated point and the departures of the final fit from the
+        # target over I = 0.005-0.5 (the range the match is asked for)
+        ii = np.geomspace(0.005, 0.5, 41)
+        dep = rheology.mu_i(ii, fit["mu_s"], fit["mu_2"], fit["I0"]) - ms.target_mu(ii)
+        result["search"] = {**search, "fit_minus_target_max_abs": float(np.max(np.abs(dep))),
+                            "fit_minus_target_at_I": {"I": ii.tolist(), "departure": dep.tolist()}}
     if confined:
         # the wall friction the layer model uses: what the walls mobilise along the flow
         # in the confined chutes (mean over the gaps; per gap in mu_w_confined)

@@ -191,9 +191,9 @@ def main(argv=None):
                 path.write_text(original)
             finally:
                 works.put(work)
-            results[i] = {"module": m, "line": site[1], "change": site[3], "outcome": outcome,
+            results[i] = {"module": m, "line": site[1], "col": site[2], "change": site[3], "outcome": outcome,
                           "seconds": round(time.time() - t, 1)}
-            print(f"[{sum(r is not None for r in results)}/{len(tasks)}] {m}:{site[1]} {site[3]}: "
+            print(f"[{sum(r is not None for r in results)}/{len(tasks)}] {m}:{site[1]}:{site[2]} {site[3]}: "
                   f"{outcome} ({results[i]['seconds']} s)", flush=True)
 
         with concurrent.futures.ThreadPoolExecutor(a.jobs) as pool:
@@ -207,7 +207,7 @@ def main(argv=None):
     print(f"{killed} of {len(results)} mutants killed ({100 * summary['kill_rate']:.0f} %) in {wall / 60:.1f} min")
     for r in results:
         if r["outcome"] == "survived":
-            print(f"  survived: {r['module']}:{r['line']} {r['change']}")
+            print(f"  survived: {r['module']}:{r['line']}:{r['col']} {r['change']}")
     out = ROOT / "bench" / "out" / "mutants.json"
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(summary, indent=2))

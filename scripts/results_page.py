@@ -325,10 +325,10 @@ def layer_table(fs) -> list[str]:
 def paper_beverloo() -> dict:
     """The paper's Table 1 discharges fitted as Q = C g^1/2 (b - k D)^3/2 (least squares),
     and each paper run's camera discharge over the scale's, Q / (mdot / (c0 rho_s B)) with
-    the paper's c0 = 0.6 and rho_s = 2450 kg/m^3."""
+    the paper's c0 and rho_s (dem_cases.paper.SOLID_FRACTION, GLASS_DENSITY)."""
     from scipy.optimize import curve_fit
 
-    from dem_cases.paper import table1
+    from dem_cases.paper import GLASS_DENSITY, SOLID_FRACTION, table1
     from model.scales import G
     t = table1()
     b = np.array([r["b_mm"] for r in t]) * 1e-3
@@ -336,7 +336,7 @@ def paper_beverloo() -> dict:
     Q = np.array([r["Q_mm2_s"] for r in t]) * 1e-6
     f = lambda X, C, k: C * np.sqrt(G) * np.clip(X[0] - k * X[1], 0, None) ** 1.5
     (C, k), cov = curve_fit(f, (b, D), Q, p0=(0.3, 1.5))
-    cam = [r["Q_mm2_s"] * 1e-6 / (r["mdot_g_s"] * 1e-3 / (0.6 * 2450 * r["B_mm"] * 1e-3)) for r in t]
+    cam = [r["Q_mm2_s"] * 1e-6 / (r["mdot_g_s"] * 1e-3 / (SOLID_FRACTION * GLASS_DENSITY * r["B_mm"] * 1e-3)) for r in t]
     return {"C": float(C), "k": float(k), "C_se": float(np.sqrt(cov[0, 0])), "k_se": float(np.sqrt(cov[1, 1])),
             "f": f, "camera_over_scale": (float(np.min(cam)), float(np.max(cam)))}
 

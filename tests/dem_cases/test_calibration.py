@@ -51,3 +51,29 @@ def test_tiny_calibration(tmp_path):
     assert cal["mu_w"] == w["mu_along"]
     assert (out / "wall_friction.png").is_file()
     assert (out / "mu_I.png").is_file() and (out / "profiles.png").is_file()
+
+
+def test_tiny_material_search_reaches_liggghts_and_rolling_resistance_acts(tmp_path):
+    """glass-tiny-search: the shear cell at I = 0.2 without and with a rolling resistance
+    of 0.3 (LIGGGHTS's cdt model). The keywords reach LIGGGHTS (its log echoes them and
+    the run completes), both points are kept in the record, and the resistance raises mu:
+    rolling resistance opposes the grains' rolling, the cheap way to shear a packing, so
+    the same I needs more shear stress (about +0.15 here against errors of 0.02-0.03; the
+    test asks for three combined standard errors)."""
+    out = tmp_path / "search"
+    subprocess.run([sys.executable, "scripts/calibrate.py", "dem_cases/calibration/glass-tiny-search.toml",
+                    "-o", str(out), "--jobs", "2", "--search-only"], check=True, cwd=ROOT)
+    rec = json.loads((out / "search.json").read_text())
+    assert [p["contact"] for p in rec["points"]] == [{"rolling_friction": 0.0}, {"rolling_friction": 0.3}]
+    assert rec["status"] == "max_points reached" and rec["spec"]["parameters"] == ["rolling_friction"]
+    log = (out / "search" / "p_rolling_friction0.3000" / "shear_I0.2000" / "log.shear").read_text()
+    assert "rolling_friction cdt" in log and "coefficientRollingFriction" in log
+    none = (out / "search" / "p_rolling_friction0.0000" / "shear_I0.2000" / "log.shear").read_text()
+    assert "rolling_friction cdt" not in none
+    (mu0,), (mu3,) = (p["mu"] for p in rec["points"])
+    (se0,), (se3,) = (p["mu_se"] for p in rec["points"])
+    assert mu3 - mu0 > 3 * math.hypot(se0, se3)
+    # the departures are from the paper's law at the measured I
+    from analysis.material_search import target_mu
+    for p in rec["points"]:
+        assert p["departure"][0] == pytest.approx(p["mu"][0] - float(target_mu(p["I"][0])), abs=1e-12)
