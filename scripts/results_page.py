@@ -542,6 +542,35 @@ def headlines(fs) -> list[str]:
     return out + [""]
 
 
+def material_search() -> list[str]:
+    """The glass-matched material's search (dem_cases/calibration/glass-jop-search.json):
+    every evaluated point with its shear cells' mu against the paper's law, as measured."""
+    path = ROOT / "dem_cases" / "calibration" / "glass-jop-search.json"
+    if not path.is_file():
+        return ["No point of the search (`make calibrate MATERIAL=glass-jop`) is committed yet.", ""]
+    rec = json.loads(path.read_text())
+    names = rec["spec"]["parameters"]
+    pts = rec["points"]
+    I = pts[0]["I"] if pts else []
+    head = ("| # | proposed by | " + " | ".join(names) + " | "
+            + " | ".join(f"mu - target at I ~ {i:.2g}" for i in rec["spec"]["inertia"]) + " | largest | min |")
+    rows = [head, "|" + "---|" * (4 + len(names) + len(rec["spec"]["inertia"]))]
+    for k, p in enumerate(pts, 1):
+        rows.append(f"| {k} | {p['proposed_by']} | " + " | ".join(f"{p['contact'][n]:.4f}" for n in names) + " | "
+                    + " | ".join(f"{d:+.3f} ± {e:.3f}" for d, e in zip(p["departure"], p["mu_se"]))
+                    + f" | {p['max_abs_departure']:.3f} | {p['wall_time_s'] / 60:.1f} |")
+    t = rec["target"]
+    best = rec.get("best") or {}
+    return [f"Target: (3.1) with mu_s = {t['mu_s']}, mu_2 = {t['mu_2']}, I0 = {t['I0']} ({t['source']}), "
+            f"within {rec['tolerance']} at every shear-cell point (I = "
+            + ", ".join(f"{i:g}" for i in rec["spec"]["inertia"]) + "). Searched: "
+            + ", ".join(f"{n} in [{lo:g}, {hi:g}]" for n, lo, hi in zip(names, rec["spec"]["lower"], rec["spec"]["upper"]))
+            + f"; the sphere-wall friction stays at the paper's tan 13.1 deg. {len(pts)} points evaluated"
+            + (f"; {rec['status']}" if rec.get("status") else " (the search is under way)")
+            + ("; best so far " + ", ".join(f"{n} = {best[n]:.4f}" for n in names) if best else "") + ".", "",
+            *rows, "", f"(I measured per point: {', '.join(f'{i:.3f}' for i in I)} at the first.)", ""]
+
+
 def page() -> str:
     fs = fits()
     lines = ["# Results of the reference campaign", "",
@@ -565,6 +594,7 @@ def page() -> str:
              "have settled, and none when some never settles within the drawdown reached.", "",
              *layer_table(fs), "",
              "## Table 1 side by side", "", *table1_analogue(fs), "",
+             "## A material matched to the paper's glass beads", "", *material_search(),
              "## The paper's scale on a cluster", "", *cluster_table()]
     return "\n".join(lines)
 
