@@ -582,7 +582,9 @@ def cost_line(name: str, derived: dict, np_: int) -> str:
     h, m = divmod(int(c["wall_time_s"] // 60), 60)
     return (f"[estimate] {name}: ~{c['grains']:,} grains, {c['drain_steps']:,} drain steps, "
             f"{c['particle_steps']:.2e} particle-steps; expected wall time {h:d} h {m:02d} min "
-            f"on {np_} rank(s) ({c['core_hours']:.2f} core-hours); {c['dump_frames']:,} dumps, "
+            f"on {np_} rank(s)" + (f" at an assumed efficiency of {EFFICIENCY_MANY_RANKS:g} (the line below "
+                                   "gives the measured one)" if np_ > 2 else "")
+            + f" ({c['core_hours']:.2f} core-hours); {c['dump_frames']:,} dumps, "
             f"{_size(c['dump_bytes'])}")
 
 
@@ -603,7 +605,8 @@ def parallel_line(case, np_: int) -> str:
     h_mean = 0.5 * (g["fill_height"] + d["H_end_estimate"]) + g["orifice_height"]
     est = dc.parallel_estimate(meas, np_, span, h_mean, D, d["grain_count_estimate"], 1.5 * D)
     parts = []
-    for lay, name in (("x-slabs", "X slabs (the decks' layout)"), ("grid", "X x Z grid")):
+    for lay, name in (("x-slabs", "X slabs (numerics.grid = \"x\")"),
+                      ("grid", "X x Z grid (the decks' layout beyond 2 ranks, numerics.grid = \"auto\")")):
         e = est[lay]
         wall = d["particle_steps_estimate"] / (THROUGHPUT_PER_RANK * np_ * e["efficiency"])
         h, m = divmod(int(wall // 60), 60)
