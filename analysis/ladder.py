@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from dem_cases.case import SCHEMA
+from model.calibrate import weighted_lstsq
 
 
 def weighted_linear_fit(A: np.ndarray, y: np.ndarray, se: np.ndarray) -> dict:
@@ -28,11 +29,7 @@ def weighted_linear_fit(A: np.ndarray, y: np.ndarray, se: np.ndarray) -> dict:
     n, k = A.shape
     if n < k:
         raise ValueError(f"{n} points for {k} parameters: need at least {k}")
-    Aw, yw = A / se[:, None], y / se
-    p, *_ = np.linalg.lstsq(Aw, yw, rcond=None)
-    chi2 = float(np.sum((yw - Aw @ p) ** 2))
-    dof = n - k
-    cov = np.linalg.inv(Aw.T @ Aw)
+    p, cov, chi2, dof = weighted_lstsq(A, y, 1.0 / se ** 2)
     scale = max(1.0, chi2 / dof) if dof > 0 else 1.0
     return {"p": p.tolist(), "se": np.sqrt(np.diag(cov) * scale).tolist(), "chi2": chi2,
             "dof": dof, "chi2_dof": chi2 / dof if dof > 0 else float("nan"),

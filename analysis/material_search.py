@@ -33,6 +33,7 @@ import numpy as np
 
 from dem_cases.paper import JOP_MU_I
 from model import scales
+from model.calibrate import weighted_lstsq
 
 def target_mu(I):
     """The target curve (3.1) with the paper's glass-bead constants."""
@@ -55,12 +56,7 @@ def linear_model(X, Y, W):
     evaluated points (rows of X), weights W = 1/mu_se^2 per point and k."""
     X = np.asarray(X, float)
     A = np.column_stack([np.ones(len(X)), X])
-    coef = []
-    for k in range(Y.shape[1]):
-        w = np.sqrt(W[:, k])
-        c, *_ = np.linalg.lstsq(A * w[:, None], Y[:, k] * w, rcond=None)
-        coef.append(c)
-    return np.array(coef)            # (k, 1 + n)
+    return np.array([weighted_lstsq(A, Y[:, k], W[:, k])[0] for k in range(Y.shape[1])])   # (k, 1 + n)
 
 
 def propose(points, lower, upper, inertia, grid=21) -> list[float]:

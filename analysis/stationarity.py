@@ -14,6 +14,8 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from model.calibrate import weighted_lstsq
+
 TREND_SIGMAS = 2.0
 MIN_TAIL = 3     # a slope with an error from its own scatter needs three points
 
@@ -49,12 +51,10 @@ def linear_trend(x, y, y_se=None) -> Trend:
     if n < 3 or np.ptp(x) == 0:
         return Trend(nan, nan, mean, nan, n)
     A = np.column_stack([np.ones(n), x - np.sum(w * x) / np.sum(w)])
-    Aw = A * np.sqrt(w)[:, None]
-    p, *_ = np.linalg.lstsq(Aw, y * np.sqrt(w), rcond=None)
-    resid = y - A @ p
-    chi2_dof = float(np.sum(w * resid ** 2) / (n - 2))
+    p, cov, chi2, dof = weighted_lstsq(A, y, w)
+    chi2_dof = chi2 / dof
     scale = chi2_dof if y_se is None else max(1.0, chi2_dof)
-    cov = np.linalg.inv(Aw.T @ Aw) * scale
+    cov = cov * scale
     return Trend(float(p[1]), float(np.sqrt(cov[1, 1])), mean, float(np.sqrt(cov[0, 0])), n)
 
 

@@ -83,6 +83,24 @@ def default_z_min(b: float, D: float) -> float:
 _TABLE = {}
 
 
+def weighted_lstsq(A, y, w):
+    """Weighted linear least squares y ~ A p with weights w = 1/se^2 per row: the
+    parameters p, their covariance (A^T W A)^-1 before any scaling, chi^2 = sum w (y - A p)^2
+    and the degrees of freedom n - k. ``y`` may hold several right-hand sides as columns
+    (then chi^2 is per column). The harness's one weighted fit: each caller scales the
+    covariance by its own rule (by chi^2/dof when above 1 for measured errors)."""
+    A = np.asarray(A, float)
+    y = np.asarray(y, float)
+    sw = np.sqrt(np.asarray(w, float))
+    Aw = A * sw[:, None]
+    yw = y * (sw if y.ndim == 1 else sw[:, None])
+    p, *_ = np.linalg.lstsq(Aw, yw, rcond=None)
+    cov = np.linalg.inv(Aw.T @ Aw)
+    r = y - A @ p
+    chi2 = np.sum((w * r.T ** 2).T, axis=0) if y.ndim > 1 else float(np.sum(w * r ** 2))
+    return p, cov, chi2, A.shape[0] - A.shape[1]
+
+
 def _F_inverse_and_slope(j):
     """Z^ = F^-1(j) of (4.5) and dZ^/dj = 1 / F'(Z^). The inverse starts from a monotone
     cubic table of F in log Z^ (built once, 1e-6 <= Z^ <= 10) and takes two Newton steps
@@ -145,9 +163,7 @@ def fit_rows(Z, j, j_se, L, virtual_origin=False, boot=None) -> dict:
     w = 1.0 / sx ** 2
     if virtual_origin:
         A = np.column_stack([y, -np.ones_like(y)])     # x = kappa y - kappa y0 = a y + c
-        Aw = A * np.sqrt(w)[:, None]
-        p, *_ = np.linalg.lstsq(Aw, x * np.sqrt(w), rcond=None)
-        cov = np.linalg.inv(Aw.T @ Aw)
+        p, cov, _, _ = weighted_lstsq(A, x, w)
         kappa, c = p
         resid = x - A @ p
     else:
@@ -198,8 +214,7 @@ def _refit_resamples(boot, y, w, virtual_origin):
     xb = _F_inverse_and_slope(boot[:, good].ravel())[0].reshape(y.size, -1)
     if not virtual_origin:
         return (w * y) @ xb / np.sum(w * y * y)
-    A = np.column_stack([y, -np.ones_like(y)]) * np.sqrt(w)[:, None]
-    p, *_ = np.linalg.lstsq(A, xb * np.sqrt(w)[:, None], rcond=None)
+    p = weighted_lstsq(np.column_stack([y, -np.ones_like(y)]), xb, w)[0]
     return p[0]
 
 

@@ -85,11 +85,8 @@ class GrowingDiffusionLength(PaperKinematic):
         x, dx = calibrate._F_inverse_and_slope(np.asarray(run.j, float))
         w = 1.0 / (np.abs(dx) * np.asarray(run.j_se, float)) ** 2
         A = np.column_stack([Z, 0.5 * Z ** 2]) / L ** 2       # x = a Z/L^2 + c Z^2/(2 L^2)
-        Aw = A * np.sqrt(w)[:, None]
-        p, *_ = np.linalg.lstsq(Aw, x * np.sqrt(w), rcond=None)
-        cov = np.linalg.inv(Aw.T @ Aw)
-        chi2 = float(np.sum(w * (x - A @ p) ** 2))
-        dof = max(len(Z) - 2, 1)
+        p, cov, chi2, dof = calibrate.weighted_lstsq(A, x, w)
+        dof = max(dof, 1)
         cov = cov * max(1.0, chi2 / dof)
         K0, c = p                                                 # c = K0 / Z1
         self.L_, self.Q_ = L, run.Q
