@@ -74,6 +74,6 @@ def measure(tmp_path, rng, L, B, D, b, K, Q, H0, kernel="gaussian", width=None, 
                           kernel=kernel, width=width, cell=cell)
     deep, at = res["deep"], res["attrs"]
     v = calibrate.fit_deep_flow(deep["Z"], deep["Jmax_over_Q_row"], deep["jmax_over_Q_se"], L,
-                                calibrate.default_z_min(b, D), 0.25, deep["row_frames"],
+                                calibrate.default_z_min(b, D), calibrate.MIN_FRAME_SHARE, deep["row_frames"],
                                 boot=deep["jmax_over_Q_boot"])
     return v["origin"], at["Q"]

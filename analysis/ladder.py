@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from dem_cases.case import SCHEMA
+from model import calibrate
 from model.calibrate import weighted_lstsq
 
 
@@ -97,7 +98,7 @@ def scaling_models(B, D, K, K_se) -> dict:
     return out
 
 
-def wall_layer(fields: Path, z_min: float, frames_fraction: float = 0.25) -> dict:
+def wall_layer(fields: Path, z_min: float, frames_fraction: float = calibrate.MIN_FRAME_SHARE) -> dict:
     """The slow layer along the orifice wall (X = 0, the orifice's side) in the deep rows at
     Z >= z_min seen in at least frames_fraction of the steady frames: per row the distance
     from the wall to the peak of the downward speed (parabola through the peak cell and its

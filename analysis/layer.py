@@ -26,6 +26,16 @@ LAYER_SPEED_SHARE = 0.1
 LAYER_MIN_PHI = 0.3
 
 
+# the descent windows compared: the model's tilted line clear of the orifice by this many D
+WINDOW_MARGIN_D = 2.0
+
+
+def window_applies(H, L, alpha, D) -> bool:
+    """Whether a descent window at mean height H is compared with the model: above the
+    model's lowest height (model.avalanche.lowest_height) by WINDOW_MARGIN_D grains."""
+    return H > avalanche.lowest_height(L, alpha) + WINDOW_MARGIN_D * D
+
+
 def windows(fields) -> list[dict]:
     """The descent windows of fields.h5 (``surface/window_NN``), in order."""
     s = fields.get("surface", {})
@@ -387,7 +397,7 @@ def layer_verdict(case, F, K, Q, B, D, L, c0) -> dict:
     mu_w = c["wall_friction"]
     mu0 = math.tan(math.radians(out["surface_angle_deg"]))
     alpha = math.atan(mu0)
-    cand = [w for w in wins if float(w["attrs"]["H"]) > 0.5 * L * math.tan(alpha) + 2 * D]
+    cand = [w for w in wins if window_applies(float(w["attrs"]["H"]), L, alpha, D)]
     stat = stationary_windows([float(w["attrs"]["alpha"]) for w in cand])
     av = {"mu_w": mu_w, "mu_w_source": "case contact.wall_friction",
           "mu0": mu0, "mu0_source": "tan(measured surface angle)", "stationarity": stat}

@@ -67,6 +67,12 @@ def tilted_line(xhat, H, L, alpha):
     return -L / 2 + x * math.cos(alpha), H - x * math.sin(alpha)
 
 
+def lowest_height(L, alpha):
+    """The lowest mean surface height H for which the model applies: the tilted line of
+    slope alpha through the surface centre stays above the orifice, H > L tan(alpha) / 2."""
+    return 0.5 * L * math.tan(alpha)
+
+
 def basal_discharge(xhat, H, L, K, alpha):
     """q^(x^) = -psi_0 / Q sampled along the tilted line (2.26), (2.31), and dq^/dx^.
 
@@ -76,10 +82,9 @@ def basal_discharge(xhat, H, L, K, alpha):
     for name, v in (("H", H), ("L", L), ("K", K), ("alpha", alpha)):
         kinematic.check_positive(name, v)
     x = _check_xhat(xhat)
-    Zmin = H - 0.5 * L * math.tan(alpha)
-    if Zmin <= 0:
+    if H <= lowest_height(L, alpha):
         raise ValueError(f"H = {H!r} m: the tilted line reaches the orifice; allowed range is "
-                         f"H > L tan(alpha) / 2 = {0.5 * L * math.tan(alpha):.6g} m")
+                         f"H > L tan(alpha) / 2 = {lowest_height(L, alpha):.6g} m")
     Xh = x - 0.5
     Zh = (H - x * L * math.tan(alpha)) * K / L ** 2
     q = kinematic.current(Xh, Zh)

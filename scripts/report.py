@@ -363,8 +363,8 @@ def _layer_setup(F, fit, av):
 
 
 def _solvable(m, H, L):
-    """The model applies while the tilted line stays above the orifice."""
-    return m is not None and H > 0.5 * L * math.tan(m.alpha)
+    """The model's curve is drawn where the model applies (model.avalanche.lowest_height)."""
+    return m is not None and H > avalanche.lowest_height(L, m.alpha)
 
 
 def fig_qk(F, fit, av, out):
