@@ -30,7 +30,9 @@ from typing import Iterator
 
 import numpy as np
 
-HARNESS_COLUMNS = ("id", "type", "x", "y", "z", "vx", "vy", "vz", "radius")
+from dem_cases.case import DUMP_COLUMNS
+
+HARNESS_COLUMNS = DUMP_COLUMNS     # the harness's grain columns (dem_cases.case)
 REQUIRED = ("x", "z", "vx", "vz")
 
 
@@ -318,7 +320,7 @@ def mdanalysis_frames(path, columns=HARNESS_COLUMNS) -> Iterator[Frame]:
     ``additional_columns``. Raises DumpError where MDAnalysis refuses a changing count."""
     import warnings
     import MDAnalysis as mda
-    extra = [c for c in columns if c not in ("id", "type", "x", "y", "z", "vx", "vy", "vz")]
+    extra = [c for c in columns if c not in HARNESS_COLUMNS[:8]]
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         try:
@@ -332,7 +334,7 @@ def mdanalysis_frames(path, columns=HARNESS_COLUMNS) -> Iterator[Frame]:
                 box = boxes[i]
                 pos = ts.positions.astype(float) + box[:, 0]
                 vel = ts.velocities.astype(float) if ts.has_velocities else np.zeros_like(pos)
-                cols = ["id", "type", "x", "y", "z", "vx", "vy", "vz"] + extra
+                cols = list(HARNESS_COLUMNS[:8]) + extra
                 data = np.column_stack([u.atoms.ids.astype(float),
                                         u.atoms.types.astype(float), pos, vel]
                                        + [np.asarray(ts.data[c], float) for c in extra])

@@ -33,7 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .case import C_ESTIMATE, CaseError, load_case
+from .case import C_ESTIMATE, DUMP_COLUMNS, CaseError, load_case
 from .render import TEMPLATE, WALL_FORCE_VARIABLES, atomic_write, next_prime, render_template
 from .run import RunError, liggghts_command
 
@@ -187,7 +187,7 @@ def _grain_templates(case, seed_offset: int) -> dict:
         pdd_list=" ".join(f"pts{i + 1} {k['mass_fraction']:.9f}" for i, k in enumerate(classes)))
 
 
-CHUTE_COLUMNS = ["id", "type", "x", "y", "z", "vx", "vy", "vz", "radius", "ske_xx", "ske_zz", "ske_xz",
+CHUTE_COLUMNS = [*DUMP_COLUMNS, "ske_xx", "ske_zz", "ske_xz",
                  "sc_xx", "sc_zz", "sc_xz"]
 WALL_COLUMNS = ["omegax", "omegay", "omegaz", "wf_x", "wf_z", "wf_n"]
 
@@ -207,7 +207,8 @@ def _contact_values(case, n_types: int) -> dict:
         rolling_model=" rolling_friction cdt" if rolling else "",
         rolling_property=(f"fix m5 all property/global coefficientRollingFriction peratomtypepair {n_types} "
                           + " ".join([str(c["rolling_friction"])] * n_types ** 2)) if rolling
-        else "# (no rolling friction)")
+        else "# (no rolling friction)",
+        grain_columns=" ".join(DUMP_COLUMNS))
 
 
 def render_chute(info: dict, theta: float, run_dir, gap: float | None = None) -> Path:
@@ -256,7 +257,7 @@ def render_chute(info: dict, theta: float, run_dir, gap: float | None = None) ->
 
 
 SHEAR_TEMPLATE = TEMPLATE.with_name("in.shear.tmpl")
-SHEAR_COLUMNS = ["id", "type", "x", "y", "z", "vx", "vy", "vz", "radius"]
+SHEAR_COLUMNS = list(DUMP_COLUMNS)
 
 
 def shear_rate(inertia: float, pressure: float, density: float, D: float) -> float:

@@ -20,7 +20,7 @@ import sys
 from pathlib import Path
 
 from .atomic import atomic_write
-from .case import Case, load_case, recirculation_zone
+from .case import DUMP_COLUMNS, Case, load_case, recirculation_zone
 
 TEMPLATE = Path(__file__).with_name("template") / "in.silo.tmpl"
 
@@ -37,7 +37,7 @@ class DeckError(ValueError):
 MULTILINE_KEYS = frozenset({"recirc_block", "template_fixes", "stress_setup", "wall_variables"})
 
 # deck expressions of the dump columns named in dem_cases.case.DUMP_COLUMNS/STRESS_COLUMNS
-DUMP_NAMES = {c: c for c in ("id", "type", "x", "y", "z", "vx", "vy", "vz", "radius")}
+DUMP_NAMES = {c: c for c in DUMP_COLUMNS}
 DUMP_NAMES.update({"sk_xx": "c_sk[1]", "sk_yy": "c_sk[2]", "sk_zz": "c_sk[3]", "sk_xz": "c_sk[5]",
                    "sc_xx": "c_sc[1]", "sc_yy": "c_sc[2]", "sc_zz": "c_sc[3]", "sc_xz": "c_sc[5]",
                    "wf_x": "v_wf_x", "wf_z": "v_wf_z", "wf_n": "v_wf_n"})
@@ -286,6 +286,7 @@ def deck_text(case: Case) -> str:
         wall_store=" store_force yes" if stresses else "",
         stress_setup="\n".join(STRESS_SETUP) if stresses else "# (no stress output: output.stresses = false)",
         dump_columns=" ".join(DUMP_NAMES[c] for c in d["dump_columns"]),
+        grain_columns=" ".join(DUMP_COLUMNS),
         **{k: v for k, v in geo.items() if k != "meshes"},
     )
     grid = grid_walls(case)
