@@ -9,12 +9,14 @@ from __future__ import annotations
 
 import json
 import math
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from analysis import fields as fl
 from analysis import stationarity
+from analysis.results import Result
 from analysis.scoring import nrms
 from model import avalanche, scales
 
@@ -170,7 +172,7 @@ def window_stationarity(F, cand, lm, L, D) -> dict:
     if lm:
         for k in ("mu_base", "wall_share", "wall_mu_mobilised", "flux_share"):
             v = [float("nan")] * n
-            for r in lm["windows"]:
+            for r in lm.windows:
                 v[r["window"]] = r[k]
             q[k] = v
     return stationarity.windows_stationarity(dd, q)
@@ -281,7 +283,25 @@ def wall_friction_summary(F, mu_w_assumed) -> dict | None:
     return out
 
 
-def layer_momentum(F, use, rho_s, B, L, D, mu_w, mu0) -> dict | None:
+@dataclass
+class LayerMomentum(Result):
+    """The layer's momentum balance over the descent windows used: per window (``windows``)
+    and as means with their standard errors across windows (``mean``: name -> {"mean",
+    "se"}), the model's closures, the measured and the inertialess model slope, each
+    closure's departure (``closure_gaps``), the largest of them, and the verdict (that
+    largest departure, or None when no window is stationary)."""
+    windows: list
+    mean: dict
+    mu0_model: float
+    mu_w_model: float
+    slope_model_inertialess: float
+    slope_measured: float
+    closure_gaps: dict
+    largest_gap: str
+    closure_verdict: str | None = None
+
+
+def layer_momentum(F, use, rho_s, B, L, D, mu_w, mu0) -> LayerMomentum | None:
     """The layer's downslope momentum balance (2.21) from DEM terms in each descent window
     used (``analysis.fields.layer_momentum_balance``), over the stations 2 D clear of the
     side walls (the whole column, base to surface), and each closure of (2.28) tested on
@@ -362,10 +382,10 @@ def layer_momentum(F, use, rho_s, B, L, D, mu_w, mu0) -> dict | None:
     gaps = {"base": mean["base_share"]["mean"] - mu0,
             "wall": mean["wall_share"]["mean"] - mean["wall_share_model"]["mean"],
             "flux": mean["flux_share"]["mean"], "residual": -mean["residual_share"]["mean"]}
-    return {"windows": per, "mean": mean, "mu0_model": mu0, "mu_w_model": mu_w,
-            "slope_model_inertialess": mu0 + mean["wall_share_model"]["mean"],
-            "slope_measured": mean["tan_alpha"]["mean"], "closure_gaps": gaps,
-            "largest_gap": max(gaps, key=lambda k: abs(gaps[k]))}
+    return LayerMomentum(windows=per, mean=mean, mu0_model=mu0, mu_w_model=mu_w,
+                         slope_model_inertialess=mu0 + mean["wall_share_model"]["mean"],
+                         slope_measured=mean["tan_alpha"]["mean"], closure_gaps=gaps,
+                         largest_gap=max(gaps, key=lambda k: abs(gaps[k])))
 
 
 def layer_verdict(case, F, K, Q, B, D, L, c0) -> dict:
@@ -420,10 +440,10 @@ def layer_verdict(case, F, K, Q, B, D, L, c0) -> dict:
     use = cand if first is None else cand[first:]
     av["windows_used"] = len(use)
     av["verdict_windows"] = "all (none stationary: no verdict)" if first is None else f"from window {first}"
-    out["layer_momentum"] = layer_momentum(F, use, rho_s, B, L, D, mu_w_model, mu0_model)
-    if out["layer_momentum"] is not None:
-        lm = out["layer_momentum"]
-        lm["closure_verdict"] = lm["largest_gap"] if first is not None else None
+    lm = layer_momentum(F, use, rho_s, B, L, D, mu_w_model, mu0_model)
+    if lm is not None:
+        lm.closure_verdict = lm.largest_gap if first is not None else None
+    out["layer_momentum"] = lm.to_json() if lm is not None else None
     if cal:
         # the calibrated rheology: the avalanche is then a prediction; chi and mu_w fitted
         # (with the calibrated mu0) are a check of the closures, not used by the curves

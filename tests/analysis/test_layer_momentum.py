@@ -32,7 +32,7 @@ def test_layer_momentum_splits_the_slope_into_its_closures():
     _, _, w1 = _window(L, a, h, 1, c=c, u0=0.03)
     F = {"surface": {"X": X, "Zrel": Z, "window_00": w0, "window_01": w1}, "attrs": {"Hdot": 0.0}}
     r = layer_momentum(F, [w0, w1], rho, B, L, 0.001, mu_w=0.2, mu0=0.38)
-    m = {k: v["mean"] for k, v in r["mean"].items()}
+    m = {k: v["mean"] for k, v in r.mean.items()}
     phi0, delta = 0.6, 0.002
     ob = rho * g * ca * phi0 * (h - delta / 2)
     ob_int = rho * g * ca * phi0 * (delta ** 2 / 6 + (h ** 2 - delta ** 2) / 2 - delta / 2 * (h - delta))
@@ -49,8 +49,8 @@ def test_layer_momentum_splits_the_slope_into_its_closures():
     assert m["wall_mu_mobilised"] == pytest.approx(c * h ** 2 / 2 / (2 / B * 0.8 * ob_int), rel=0.01)
     assert m["wall_share_model"] == pytest.approx(2 * 0.2 / B * ob_int / ob, rel=0.01)
     # identical windows: no scatter between them
-    assert r["mean"]["wall_share"]["se"] < 1e-6
+    assert r.mean["wall_share"]["se"] < 1e-6
     # the gaps of each closure from the model's, and the largest named
-    assert r["closure_gaps"]["base"] == pytest.approx(m["base_share"] - 0.38, abs=1e-9)
-    assert r["closure_gaps"]["wall"] == pytest.approx(m["wall_share"] - m["wall_share_model"], abs=1e-9)
-    assert r["largest_gap"] == max(r["closure_gaps"], key=lambda k: abs(r["closure_gaps"][k]))
+    assert r.closure_gaps["base"] == pytest.approx(m["base_share"] - 0.38, abs=1e-9)
+    assert r.closure_gaps["wall"] == pytest.approx(m["wall_share"] - m["wall_share_model"], abs=1e-9)
+    assert r.largest_gap == max(r.closure_gaps, key=lambda k: abs(r.closure_gaps[k]))
