@@ -455,7 +455,7 @@ def derive(p: dict) -> dict:
     t_r = rayleigh_time(dmin / 2, gr["density"], c["youngs_modulus"], c["poisson_ratio"])
     dt = num["timestep_fraction"] * t_r
     # mean grain volume by number (classes are number-uniform)
-    v_mean = sum(math.pi / 6 * d ** 3 for d, _ in classes) / len(classes)
+    v_mean = sum(sphere_volume(d / 2) for d, _ in classes) / len(classes)
     L, B = g["width"], g["gap"]
     span = 2 * L if g["orifice"] == "bottom" else L
     fill_depth = g["fill_height"] + g["orifice_height"]
