@@ -158,7 +158,7 @@ def calibrated_mu_w(cal: dict, gap_D: float) -> tuple[float, str]:
     return float(cal["mu_w"]), "calibration mu_w"
 
 
-def window_stationarity(F, cand, lm, L, D) -> dict:
+def window_stationarity(F, cand, lm, L, D) -> stationarity.WindowStationarity:
     """analysis.stationarity on the descent windows ``cand``: the layer's closures from the
     momentum balance (``lm``, per window), its mean depth, the peak of k(x) and the surface
     angle, each against the drawdown since the opening (in L)."""
@@ -435,8 +435,8 @@ def layer_verdict(case, F, K, Q, B, D, L, c0) -> dict:
     rho_s = p["grains"]["density"]
     lm_all = layer_momentum(F, cand, rho_s, B, L, D, mu_w_model, mu0_model)
     settled = window_stationarity(F, cand, lm_all, L, D)
-    out["window_stationarity"] = settled
-    first = settled["verdict_from"]
+    out["window_stationarity"] = settled.to_json()
+    first = settled.verdict_from
     use = cand if first is None else cand[first:]
     av["windows_used"] = len(use)
     av["verdict_windows"] = "all (none stationary: no verdict)" if first is None else f"from window {first}"

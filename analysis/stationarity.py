@@ -14,6 +14,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from analysis.results import Result
 from model.calibrate import weighted_lstsq
 
 TREND_SIGMAS = 2.0
@@ -141,7 +142,22 @@ def quantity_stationarity(name, drawdown_L, values, values_se=None) -> QuantityS
                                 None if i is None else float(x[i]), m.mean, m.mean_se)
 
 
-def windows_stationarity(drawdown_L, quantities: dict, errors: dict | None = None) -> dict:
+@dataclass
+class WindowStationarity(Result):
+    """The stationarity of every quantity across the descent windows (fit.json's
+    ``window_stationarity``): each quantity's test, those that trend, those that never
+    settle, the first window of the verdicts (None: no verdict) and how many windows that
+    leaves, with the rule in words."""
+    drawdown_L: list
+    quantities: dict
+    non_stationary: list
+    never_settle: list
+    verdict_from: int | None
+    verdict_windows: int
+    rule: str
+
+
+def windows_stationarity(drawdown_L, quantities: dict, errors: dict | None = None) -> WindowStationarity:
     """Every quantity's stationarity across the same windows, and the first window from
     which all of them have settled (``verdict_from``; None when some quantity never
     settles within the drawdown reached: then no verdict may rest on those windows)."""
@@ -152,15 +168,15 @@ def windows_stationarity(drawdown_L, quantities: dict, errors: dict | None = Non
     n = len(np.asarray(drawdown_L))
     if first is not None and n - first < 2:
         first = None
-    return {"drawdown_L": [float(v) for v in drawdown_L],
-            "quantities": {k: r.to_dict() for k, r in res.items()},
-            "non_stationary": sorted(k for k, r in res.items() if not r.stationary),
-            "never_settle": sorted(k for k, r in res.items() if r.settles_at_window is None),
-            "verdict_from": first,
-            "verdict_windows": 0 if first is None else n - first,
-            "rule": f"a line through each quantity's window values against the drawdown (in L); "
-                    f"a slope beyond {TREND_SIGMAS:g} standard errors (from the scatter about the "
-                    f"line) is a trend; a quantity settles at the first window from which the "
-                    f">= {MIN_TAIL} remaining windows show none and that window lies within "
-                    f"{TREND_SIGMAS:g} prediction errors of the later ones' mean; verdicts use "
-                    "the windows from the last of those settling points"}
+    return WindowStationarity(
+        drawdown_L=[float(v) for v in drawdown_L],
+        quantities={k: r.to_dict() for k, r in res.items()},
+        non_stationary=sorted(k for k, r in res.items() if not r.stationary),
+        never_settle=sorted(k for k, r in res.items() if r.settles_at_window is None),
+        verdict_from=first, verdict_windows=0 if first is None else n - first,
+        rule=f"a line through each quantity's window values against the drawdown (in L); "
+             f"a slope beyond {TREND_SIGMAS:g} standard errors (from the scatter about the "
+             f"line) is a trend; a quantity settles at the first window from which the "
+             f">= {MIN_TAIL} remaining windows show none and that window lies within "
+             f"{TREND_SIGMAS:g} prediction errors of the later ones' mean; verdicts use "
+             "the windows from the last of those settling points")

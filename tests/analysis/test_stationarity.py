@@ -58,13 +58,13 @@ def test_verdict_windows_start_where_the_last_quantity_settles(rng):
     flat = 0.3 + 1e-3 * rng.standard_normal(10)
     late = np.r_[0.5, 0.4, 0.3, 0.2, 0.1, np.full(5, 0.05)] + 1e-4 * rng.standard_normal(10)
     res = st.windows_stationarity(x, {"a": flat, "b": late})
-    assert res["quantities"]["a"]["settles_at_window"] == 0
-    assert res["quantities"]["b"]["settles_at_window"] == 5
-    assert res["verdict_from"] == 5 and res["verdict_windows"] == 5
-    assert res["non_stationary"] == ["b"]
+    assert res.quantities["a"]["settles_at_window"] == 0
+    assert res.quantities["b"]["settles_at_window"] == 5
+    assert res.verdict_from == 5 and res.verdict_windows == 5
+    assert res.non_stationary == ["b"]
     drifting = np.linspace(0.1, 0.2, 10) + 1e-4 * rng.standard_normal(10)
     res = st.windows_stationarity(x, {"a": flat, "c": drifting})
-    assert res["verdict_from"] is None and res["never_settle"] == ["c"]
+    assert res.verdict_from is None and res.never_settle == ["c"]
 
 
 def test_weighted_trend_uses_the_errors():
