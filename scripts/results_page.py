@@ -510,7 +510,9 @@ def table1_summary(fs) -> list[str]:
     with that fit's error at the DEM geometries, and the camera over the gap average."""
     pb = paper_beverloo()
     r = [beverloo_ratio(pb, f["Q_meter"], f["b"], f["D"]) for f in fs]
-    cam = [fg[0] for fg in (front_over_gap(f["case"]) for f in fs) if fg is not None]
+    cams = [(fg[0], f["B"] / f["D"]) for f, fg in ((f, front_over_gap(f["case"])) for f in fs) if fg is not None]
+    cam = [c for c, _ in cams]
+    low_bd = sorted({round(bd) for c, bd in cams if c < 0.93})
     lo, hi = pb["camera_over_scale"]
     beyond = [f["case"] for f, (v, e) in zip(fs, r) if abs(v - 1) > 2 * e]
     return [f"The metered discharge is {min(v for v, _ in r):.2f}-{max(v for v, _ in r):.2f} times the paper's own "
@@ -520,8 +522,9 @@ def table1_summary(fs) -> list[str]:
             + (f"and {len(beyond)} lie beyond ({', '.join(beyond)}; b = "
                + ", ".join(f"{b * 1e3:g}" for b in sorted({f['b'] for f in fs if f['case'] in beyond})) + " mm)"
                if beyond else "and none beyond")
-            + f". The camera (front-wall) discharge is {min(cam):.2f}-{max(cam):.2f} of the gap average, lowest at "
-            f"the widest gaps, beside the paper's camera-to-scale {lo:.2f}-{hi:.2f}."]
+            + f". The camera (front-wall) discharge is {min(cam):.2f}-{max(cam):.2f} of the gap average (below 0.93 "
+            f"only at B/D = {', '.join(str(v) for v in low_bd) or 'none'}), beside the paper's camera-to-scale "
+            f"{lo:.2f}-{hi:.2f}."]
 
 
 def _replace_block(text: str, block, lines) -> str:
