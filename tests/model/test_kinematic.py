@@ -186,3 +186,19 @@ def test_image_sum_derivative_is_the_derivative_of_the_image_sum():
     fd = (_images(X + h, Z, 3, "G") - _images(X - h, Z, 3, "G")) / (2 * h)
     # central difference error ~ h^2 G''' ~ 1e-12 x 1e4 here; 1e-6 relative is far above it
     assert _images(X, Z, 3, "dG") == pytest.approx(fd, rel=1e-6, abs=1e-9)
+
+
+def test_dimensional_max_current_is_the_maximum_of_the_dimensional_current():
+    """DeepFlow.max_current(Z) against a brute-force search of DeepFlow.J(X, Z) over a fine
+    X grid at each height (the two share no scaling code: J goes through _hat, the maximum
+    through its own Z K / L^2): the peak current in m^2/s and where it lies in m. The grid
+    step is L/4000 and the current is flat at its peak, so the peak value agrees to ~1e-7
+    relative and its position to a grid step."""
+    L, K, Q = 0.03, 1.7e-3, 4e-4
+    flow = k.DeepFlow(L, K, Q)
+    X = np.linspace(-L, 0, 4001)
+    for Z in (0.004, 0.02, 0.08):
+        J = flow.J(X, np.full_like(X, Z))
+        jm, xm = flow.max_current(Z)
+        assert float(jm) == pytest.approx(J.max(), rel=1e-6)
+        assert abs(float(xm) - X[np.argmax(J)]) <= 1.5 * L / 4000
