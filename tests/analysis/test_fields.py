@@ -240,3 +240,50 @@ def test_stationary_from_finds_the_knee_and_refuses_a_ramp(rng):
     b = np.full(30, 10.0)
     b[12] = np.nan
     assert fl.stationary_from(b, 1.5, smooth=1, min_tail=5) == 13
+
+
+def test_stationary_from_never_accepts_a_tail_shorter_than_min_tail():
+    """A series that settles only over its last two points has no tail of three: None
+    (an off-by-one in the loop's range would accept the two-point tail; a survivor of the
+    mutation run)."""
+    a = np.array([0.0, 10.0, 20.0, 30.0, 30.0])
+    assert fl.stationary_from(a, 1.5, smooth=1, min_tail=3) is None
+    assert fl.stationary_from(a, 1.5, smooth=1, min_tail=2) == 3
+
+
+def test_grain_surface_angle_uses_every_column():
+    """Grains in exactly four columns of 2 D, the last of them the one beside the orifice
+    wall, their tops on a plane at 20 deg: the fit needs all four (fewer than 4 columns
+    gives NaN), and returns the plane's angle to rounding (tops exact)."""
+    L, D, a = 0.03, 0.001, math.radians(20.0)
+    lo, hi = -L, 0.0
+    edges = np.arange(lo + 2 * D, hi - 2 * D + 1e-12, 2 * D)
+    cols = [0, 3, 6, len(edges) - 2]                  # the last column is len(edges) - 2
+    xc = 0.5 * (edges[np.array(cols)] + edges[np.array(cols) + 1])
+    r = 0.5 * D
+    z = 0.03 - math.tan(a) * (xc + L / 2) - r          # top of each grain on the plane
+    got = fl.grain_surface_angle(xc, z, np.full(4, r), lo, hi, D, side=True)
+    assert got == pytest.approx(a, abs=1e-12)
+
+
+def test_the_layer_base_stops_at_the_bottom_of_the_window():
+    """A window where every depth moves relative to the deep flow (uniform slip u): the
+    base search runs to the bottom of the normal line and must stop there, so h is the
+    surface height above the line's lowest sample, not zero, and q = u (phi / c0) h."""
+    L, c0, a = 0.03, 0.6, math.radians(24.0)
+    X = np.linspace(-L + 0.00025, -0.00025, 60)
+    Z = np.linspace(-0.6 * L + 0.00025, 0.4 * L - 0.00025, 60)
+    XX, ZZ = np.meshgrid(X, Z)
+    ca, sa = math.cos(a), math.sin(a)
+    zt = (XX + L / 2) * sa + ZZ * ca
+    phi = np.where(zt < 0, c0, 0.0)                   # filled below the tilted surface
+    u = 0.01
+    U0, W0 = np.zeros_like(XX), np.zeros_like(XX)
+    U, W = U0 + u * ca, W0 - u * sa                    # the same slip at every depth
+    p = fl.layer_profiles(X, Z, phi, U, W, U0, W0, a, -L / 2, 0.0, c0, 0.5 * c0, dz=0.0005)
+    zs = np.arange(-0.5 * (X[-1] - X[0] + X[1] - X[0]), 0.5 * (X[-1] - X[0] + X[1] - X[0]) + 0.0005, 0.0005)
+    # the middle stations' normal lines start inside the grid: the base is the line's
+    # first sample where phi is defined, at most one sample above zs[0]
+    mid = np.abs(p["x"]) < 0.1 * L
+    assert np.all(p["h"][mid] > 0)
+    assert np.all(p["h"][mid] >= p["zsurf"][mid] - zs[0] - 1e-12)

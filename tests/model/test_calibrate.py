@@ -169,3 +169,22 @@ def test_rows_are_weighted_by_their_errors():
     f = calibrate.fit_rows(Z, j, se, L)
     # 1e-5: the series' maximum on a grid of 4001 points against the model's inverse
     assert f["K"] == pytest.approx(K_weighted, rel=1e-5)
+
+
+def test_weighted_lstsq_is_the_weighted_mean_for_a_constant_model():
+    """A = 1: p is the weighted mean sum(w y) / sum(w), its variance 1 / sum(w) and chi^2 =
+    sum w (y - p)^2 (closed forms), for one right-hand side and for several at once
+    (each column its own fit: the bootstrap refits use that form)."""
+    from model.calibrate import weighted_lstsq
+    y = np.array([1.0, 2.0, 4.0, 7.0])
+    w = np.array([1.0, 4.0, 2.0, 0.5])
+    A = np.ones((4, 1))
+    mean = np.sum(w * y) / np.sum(w)
+    p, cov, chi2, dof = weighted_lstsq(A, y, w)
+    assert p[0] == pytest.approx(mean, rel=1e-14)
+    assert cov[0, 0] == pytest.approx(1 / np.sum(w), rel=1e-14)
+    assert chi2 == pytest.approx(np.sum(w * (y - mean) ** 2), rel=1e-13) and dof == 3
+    Y = np.column_stack([y, 2 * y + 1])
+    P, _, C2, _ = weighted_lstsq(A, Y, w)
+    assert P[0] == pytest.approx([mean, 2 * mean + 1], rel=1e-14)
+    assert C2 == pytest.approx([chi2, 4 * chi2], rel=1e-13)
