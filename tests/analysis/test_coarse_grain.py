@@ -451,3 +451,34 @@ def test_harness_version_is_dirty_only_for_code(tmp_path):
     assert not version().endswith("-dirty")
     (clone / "analysis" / "coarse_grain.py").write_text(code + "\n# changed\n")
     assert version().endswith("-dirty")
+
+
+@pytest.mark.parametrize("kernel", ["bins", "gaussian"])
+def test_kinetic_energy_of_two_velocity_populations(rng, kernel):
+    """ke is the volume-weighted mean of |v|^2 / 2: grains of equal volume, half moving at
+    (u1, w1) and half at (u2, w2), mixed uniformly, give (|v1|^2 + |v2|^2) / 4 in every
+    cell (closed form; the two populations' volume shares per cell differ only by noise,
+    so the cells are compared with the shares they hold, exact to rounding). A survivor of
+    the mutation run (ke from vol_e was untested)."""
+    g = Grid.regular(-0.03, 0.0, 0.0, 0.02, 0.002, 0.002, 0.005)
+    n = 6000
+    x, z = rng.uniform(-0.03, 0, n), rng.uniform(0.0, 0.02, n)
+    fast = np.arange(n) % 2 == 0
+    u = np.where(fast, 0.3, -0.1)
+    w = np.where(fast, -0.4, 0.2)
+    vol = np.full(n, 5e-10)
+    a = Accumulator(g, kernel, 1e-3)
+    a.add(x, z, u, w, vol)
+    b = Accumulator(g, kernel, 1e-3)            # the fast grains alone: their volume share
+    b.add(x[fast], z[fast], u[fast], w[fast], vol[fast])
+    share = b.sums["vol"] / a.sums["vol"]
+    ke = 0.5 * (share * (0.3 ** 2 + 0.4 ** 2) + (1 - share) * (0.1 ** 2 + 0.2 ** 2))
+    f = a.fields()
+    ok = np.isfinite(f["ke"]).ravel()
+    assert ok.sum() > 20
+    assert np.allclose(f["ke"].ravel()[ok], ke[ok], rtol=1e-12)
+
+
+def test_a_range_of_one_cell_is_one_cell():
+    g = Grid.regular(0.0, 1e-3, 0.0, 1.2e-3, 1e-3, 1e-3, 0.005)
+    assert len(g.x_edges) == 2 and len(g.z_edges) == 2

@@ -79,3 +79,18 @@ def test_weighted_trend_uses_the_errors():
     b = np.sum(w * (x - xm) * (y - ym)) / np.sum(w * (x - xm) ** 2)
     assert t.slope == pytest.approx(b, rel=1e-12)
     assert t.slope == pytest.approx(1.0, abs=1e-4)
+
+
+def test_leading_point_prediction_error_by_hand():
+    """The rest [0, 2]: mean 1, s = std (sqrt 2) times sqrt(1 + 1/2) = sqrt 3; a first
+    point fits within TREND_SIGMAS (2) s = 3.46 of the mean: 4.4 fits, 4.5 does not
+    (without the (1 + 1/m) factor the bound would be 2.31 and 4.4 would not fit)."""
+    assert st.TREND_SIGMAS == 2.0
+    assert st.leading_point_fits([4.4, 0.0, 2.0])
+    assert not st.leading_point_fits([4.5, 0.0, 2.0])
+
+
+def test_no_verdict_leaves_no_verdict_windows(rng):
+    x = np.linspace(1.0, 5.5, 10)
+    res = st.windows_stationarity(x, {"c": np.linspace(0.1, 0.2, 10) + 1e-4 * rng.standard_normal(10)})
+    assert res.verdict_from is None and res.verdict_windows == 0
