@@ -28,6 +28,20 @@ LAYER_SPEED_SHARE = 0.1
 LAYER_MIN_PHI = 0.3
 
 
+# the no-tuning prediction matches when, in the mean over the stationary windows, the
+# model's surface angle is within this many degrees of the DEM's and its k_max within
+# this share of the DEM's
+PREDICTION_ANGLE_DEG = 1.5
+PREDICTION_KMAX_SHARE = 0.25
+
+
+def prediction_matches(angle_model_minus_dem_deg, kmax_model_over_dem) -> bool:
+    """The layer prediction's test: |mean angle difference| <= PREDICTION_ANGLE_DEG and
+    |mean k_max ratio - 1| <= PREDICTION_KMAX_SHARE."""
+    return bool(abs(angle_model_minus_dem_deg) <= PREDICTION_ANGLE_DEG
+                and abs(kmax_model_over_dem - 1) <= PREDICTION_KMAX_SHARE)
+
+
 # the descent windows compared: the model's tilted line clear of the orifice by this many D
 WINDOW_MARGIN_D = 2.0
 
@@ -487,9 +501,8 @@ def layer_verdict(case, F, K, Q, B, D, L, c0) -> dict:
         # the DEM layer's mean depth over the model's, per window (mean over the windows)
         "depth_dem_over_model": float(np.nanmean([x["depth_mean_dem"] / x["depth_mean_model"]
                                                   if x["depth_mean_model"] > 0 else np.nan for x in per])),
-        # surface angle within 1.5 deg and k_max within 25 % in the mean, over stationary
-        # windows only (None: no window is stationary, so no verdict)
-        "prediction_matches": (bool(abs(np.nanmean(dang)) <= 1.5 and abs(np.nanmean(kr) - 1) <= 0.25)
+        # over stationary windows only (None: no window is stationary, so no verdict)
+        "prediction_matches": (prediction_matches(np.nanmean(dang), np.nanmean(kr))
                                if first is not None else None),
         "Qhat": m.Qhat, "h_a": m.h_a, "S_a": m.S_a,
         "I_max": scales.max_inertia_number(Q, B, D, av["mu_w"], av["mu0"], av["chi"], c0),

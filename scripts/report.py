@@ -26,7 +26,8 @@ from scripts.silo_io import (atomic_json, command_line, load_fit, load_json_outp
                               replace_dir, save_figure)
 
 from analysis.deep_flow import DeepVerdict  # noqa: E402
-from analysis.layer import layer_cells, wall_slip_speed, windows  # noqa: E402
+from analysis.layer import (PREDICTION_ANGLE_DEG, PREDICTION_KMAX_SHARE, layer_cells,  # noqa: E402
+                            wall_slip_speed, windows)
 
 from model import avalanche, calibrate, kinematic  # noqa: E402
 from analysis import fields as afields, stationarity  # noqa: E402
@@ -531,7 +532,8 @@ def verdict_lines(fit) -> list[str]:
             pm = av.get("prediction_matches")
             out.append(f"Layer (stationary windows from {ws['drawdown_L'][ws['verdict_from']]:.2f} L): the "
                        "no-tuning prediction " + ("matches" if pm else "does not match")
-                       + " (surface angle within 1.5 deg and k_max within 25 %)"
+                       + f" (surface angle within {PREDICTION_ANGLE_DEG:g} deg and k_max within "
+                         f"{100 * PREDICTION_KMAX_SHARE:g} %)"
                        + (f"; the closure departing most is the {lm['closure_verdict']} term." if lm.get("closure_verdict") else "."))
     elif av.get("status") and av.get("status") != "ok":
         out.append(f"Layer: {av['status']}.")
@@ -595,8 +597,10 @@ def write_index(out_dir, fit, figs):
                 ", ".join(f"{x['angle_model_deg'] - x['angle_dem_deg']:+.1f}" for x in av["per_window"])
                 + "; " + ", ".join(f"{x['k_max_model'] / x['k_max_dem']:.2f}" for x in av["per_window"])
                 + ("; no verdict: no descent window is stationary" if av["prediction_matches"] is None
-                   else "; MATCHES (within 1.5 deg and 25 %)" if av["prediction_matches"]
-                   else "; does NOT match (1.5 deg, 25 %): see the momentum balance for the closure that fails"))]
+                   else f"; MATCHES (within {PREDICTION_ANGLE_DEG:g} deg and {100 * PREDICTION_KMAX_SHARE:g} %)"
+                   if av["prediction_matches"]
+                   else f"; does NOT match ({PREDICTION_ANGLE_DEG:g} deg, {100 * PREDICTION_KMAX_SHARE:g} %): see the "
+                        "momentum balance for the closure that fails"))]
               if av.get("per_window") else []),
             ("NRMS q from the total flux over the layer (no V0 subtracted)", f"{av.get('nrms_q_flux', float('nan')):.3f}"),
         ]

@@ -118,7 +118,10 @@ def test_fit_script_lowers_z_min_for_a_shallow_run_and_says_so():
     v = deep_verdict(deep, 8e-4, L, b, D)
     assert v.rows_used == 4 and v.z_min == pytest.approx(Z[-4])
     assert "lowered from 20.0 mm" in v.z_min_rule and "near field" in v.z_min_rule
-    assert v.K == pytest.approx(K, rel=1e-3)     # exact rows: the fit itself is exact
+    assert f"to {Z[-4] * 1e3:.1f} mm" in v.z_min_rule
+    # exact rows: the fit is exact to the inversion of (4.5) (bisection to ~1e-16; 1e-12
+    # leaves room for the floating-point sums)
+    assert v.K == pytest.approx(K, rel=1e-12)
 
 
 def test_four_rows_give_halves_of_two(rng):
@@ -188,3 +191,18 @@ def test_weighted_lstsq_is_the_weighted_mean_for_a_constant_model():
     P, _, C2, _ = weighted_lstsq(A, Y, w)
     assert P[0] == pytest.approx([mean, 2 * mean + 1], rel=1e-14)
     assert C2 == pytest.approx([chi2, 4 * chi2], rel=1e-13)
+
+
+def test_the_near_field_fallback_needs_only_four_usable_rows():
+    """Five rows above b/2, all below z_min: the fit falls back to the highest four (the
+    fewest a fit takes), and exact rows give K back (a survivor of the mutation run asked
+    for more rows than four)."""
+    from analysis.deep_flow import deep_verdict
+    L, K, b, D = 0.03, 1.7e-3, 0.010, 0.001
+    Z = np.array([0.0065, 0.0095, 0.0125, 0.0155, 0.0185])
+    j = kinematic.max_current(Z * K / L ** 2)[0]
+    deep = {"Z": Z, "Jmax": j * 8e-4, "jmax_over_Q_se": np.full(Z.size, 0.005),
+            "row_frames": np.ones(Z.size), "Xmax": np.full(Z.size, -0.01)}
+    v = deep_verdict(deep, 8e-4, L, b, D)
+    assert v.rows_used == 4 and v.z_min == pytest.approx(Z[-4])
+    assert v.K == pytest.approx(K, rel=1e-12)      # exact rows, as above
