@@ -148,6 +148,9 @@ def main(argv=None):
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--timeout", type=float, default=300.0)
     ap.add_argument("--jobs", type=int, default=min(2, os.cpu_count() or 1))
+    ap.add_argument("--site", action="append", default=[], metavar="MODULE:LINE:COL:CHANGE",
+                    help="test only this mutant of the current tree (e.g. 'analysis/fields.py:174:14:Gt -> GtE'; "
+                         "repeatable), as a survivor listed in docs/testing.md is re-checked")
     a = ap.parse_args(argv)
     for m in a.modules:
         if m not in TESTS:
@@ -158,11 +161,26 @@ def main(argv=None):
         sys.exit(f"error: jobs = {a.jobs}: allowed range is [1, 64]")
     rng = random.Random(a.seed)
     t0 = time.time()
-    # the mutants, drawn per module in order (the same seed draws the same ones)
     tasks = []
-    for m in a.modules:
-        cands = sites((ROOT / m).read_text())
-        tasks += [(m, s) for s in sorted(rng.sample(cands, min(a.per_module, len(cands))), key=lambda s: s[1])]
+    if a.site:
+        for spec in a.site:
+            try:
+                m, line, col, change = spec.split(":", 3)
+                line, col = int(line), int(col)
+            except ValueError:
+                sys.exit(f"error: site = {spec!r}: expected MODULE:LINE:COL:CHANGE")
+            if m not in TESTS:
+                sys.exit(f"error: site module {m!r}: allowed are {', '.join(TESTS)}")
+            found = [s for s in sites((ROOT / m).read_text()) if (s[1], s[2], s[3]) == (line, col, change)]
+            if not found:
+                sys.exit(f"error: site = {spec!r}: no such mutable site in the current {m}")
+            tasks.append((m, found[0]))
+        a.modules = sorted({m for m, _ in tasks})
+    else:
+        # the mutants, drawn per module in order (the same seed draws the same ones)
+        for m in a.modules:
+            cands = sites((ROOT / m).read_text())
+            tasks += [(m, s) for s in sorted(rng.sample(cands, min(a.per_module, len(cands))), key=lambda s: s[1])]
     results = [None] * len(tasks)
     with tempfile.TemporaryDirectory() as tmp:
         works = queue.Queue()
@@ -208,7 +226,7 @@ def main(argv=None):
     for r in results:
         if r["outcome"] == "survived":
             print(f"  survived: {r['module']}:{r['line']}:{r['col']} {r['change']}")
-    out = ROOT / "bench" / "out" / "mutants.json"
+    out = ROOT / "bench" / "out" / ("mutants-sites.json" if a.site else "mutants.json")
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(summary, indent=2))
     print(f"wrote {out}")

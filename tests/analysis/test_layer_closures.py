@@ -65,3 +65,15 @@ def test_the_prediction_test_at_its_bounds():
     assert prediction_matches(1.5, 1.25) and prediction_matches(-1.5, 0.75)
     assert not prediction_matches(1.51, 1.0)
     assert not prediction_matches(0.0, 1.26) and not prediction_matches(0.0, 0.74)
+
+
+def test_mobilised_wall_friction_counts_every_loaded_cell():
+    """The deep wall friction's quartiles over every cell with a positive normal stress,
+    however small (0.5 Pa here, a few grains' weight near the surface): tau / sigma = 0.1
+    in all 12 cells gives median 0.1 over 12 cells."""
+    from analysis.layer import wall_friction_summary
+    n = 12
+    deep = {"wall_mu": np.full((3, 4), 0.1), "wall_sn": np.full((3, 4), 0.5), "speed": np.full((3, 4), 0.01)}
+    out = wall_friction_summary({"deep": deep}, 0.2327)
+    assert out["deep"]["cells"] == n and out["deep"]["median"] == pytest.approx(0.1, abs=1e-15)
+    assert out["assumed"] == 0.2327
