@@ -637,6 +637,32 @@ def material_search() -> list[str]:
             *rows, "", f"(I measured per point: {', '.join(f'{i:.3f}' for i in I)} at the first.)", ""]
 
 
+def matched_material() -> list[str]:
+    """The two materials side by side against the paper's law: each calibration's mu(I)
+    constants with their errors, the largest departure of its fitted law from Jop's over
+    I = 0.005-0.5, the sliding-block wall friction and the confined chute's at B = 5 D."""
+    from analysis.material_search import target_mu
+    from model.scales import mu_of_inertia as mu_i
+    rows = ["| material | mu_s | mu_2 | I0 | largest mu - target, I = 0.005-0.5 | sliding block mu_w "
+            "(tan 13.1 deg = 0.2327) | confined chute at B = 5 D, mobilised |", "|---|---|---|---|---|---|---|"]
+    ii = np.geomspace(0.005, 0.5, 41)
+    for name in ("glass", "glass-jop"):
+        path = ROOT / "dem_cases" / "calibration" / f"{name}.json"
+        if not path.is_file():
+            rows.append(f"| {name} | not calibrated yet (`make calibrate MATERIAL={name}`) | | | | | |")
+            continue
+        c = json.loads(path.read_text())
+        dep = mu_i(ii, c["mu_s"], c["mu_2"], c["I0"]) - target_mu(ii)
+        k = int(np.argmax(np.abs(dep)))
+        conf = {w["gap_D"]: w for w in c.get("mu_w_confined", [])}
+        w5 = conf.get(5.0)
+        rows.append(f"| {name} | {pm(c['mu_s'], c['mu_s_se'])} | {pm(c['mu_2'], c['mu_2_se'])} | "
+                    f"{pm(c['I0'], c['I0_se'])} | {dep[k]:+.3f} at I = {ii[k]:.3g} | "
+                    f"{pm(c['mu_w_sliding'], c['mu_w_sliding_se'], f='.4f')} | "
+                    + (pm(w5['mu_along'], w5['mu_along_se']) if w5 else "-") + " |")
+    return rows + [""]
+
+
 def page() -> str:
     fs = fits()
     lines = ["# Results of the reference campaign", "",
@@ -660,7 +686,7 @@ def page() -> str:
              "have settled, and none when some never settles within the drawdown reached.", "",
              *layer_table(fs), "",
              "## Table 1 side by side", "", *table1_analogue(fs), "",
-             "## A material matched to the paper's glass beads", "", *material_search(),
+             "## A material matched to the paper's glass beads", "", *matched_material(), *material_search(),
              "## The paper's scale on a cluster", "", *cluster_table()]
     return "\n".join(lines)
 
