@@ -631,7 +631,8 @@ def material_search() -> list[str]:
             f"within {rec['tolerance']} at every shear-cell point (I = "
             + ", ".join(f"{i:g}" for i in rec["spec"]["inertia"]) + "). Searched: "
             + ", ".join(f"{n} in [{lo:g}, {hi:g}]" for n, lo, hi in zip(names, rec["spec"]["lower"], rec["spec"]["upper"]))
-            + f"; the sphere-wall friction stays at the paper's tan 13.1 deg. {len(pts)} points evaluated"
+            + f"; the sphere-wall friction stays at the paper's tan 13.1 deg. {len(pts)} point"
+            + ("s" if len(pts) != 1 else "") + " evaluated"
             + (f"; {rec['status']}" if rec.get("status") else " (the search is under way)")
             + ("; best so far " + ", ".join(f"{n} = {best[n]:.4f}" for n in names) if best else "") + ".", "",
             *rows, "", f"(I measured per point: {', '.join(f'{i:.3f}' for i in I)} at the first.)", ""]
