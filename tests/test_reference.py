@@ -74,7 +74,8 @@ def test_per_window_prediction_is_that_of_the_fields(case):
     the stationary windows (None when there are none)."""
     import math
     import numpy as np
-    from scripts.silo_io import load_fields, windows
+    from analysis.fields_io import load_fields
+    from analysis.layer import windows
     fit = json.loads((case / "fit.json").read_text())
     per = fit.get("avalanche", {}).get("per_window")
     if not per:
