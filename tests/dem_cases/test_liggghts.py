@@ -109,11 +109,14 @@ def test_resume_after_kill(tiny_run, tmp_path, np_, sig):
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     p = subprocess.Popen([sys.executable, "-m", "dem_cases.run", str(d), "--np", str(np_)], cwd=ROOT,
                          env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-    deadline = time.time() + 300
+    # two drain restarts take about a minute on an idle machine; a loaded one can take
+    # several times that, and a run that finished before the signal would test nothing
+    deadline = time.time() + 900
     while time.time() < deadline:
         if len(list((d / "restart").glob("drain.*.restart"))) >= 2:
             break
         time.sleep(0.2)
+    assert p.poll() is None, "the run ended before it could be interrupted"
     os.kill(p.pid, sig)                         # the runner only, as make or a shell would
     err = p.communicate(timeout=60)[1]
     if sig == signal.SIGINT:
