@@ -107,8 +107,11 @@ def test_resume_after_kill(tiny_run, tmp_path, np_, sig):
     d = tmp_path / "killed"
     render(load_case(CASE), d)
     env = dict(os.environ, PYTHONPATH=str(ROOT))
+    # SIGINT back to its default in the runner: a test suite started in the background
+    # (nohup ... &) inherits it ignored, and Python then never raises KeyboardInterrupt
     p = subprocess.Popen([sys.executable, "-m", "dem_cases.run", str(d), "--np", str(np_)], cwd=ROOT,
-                         env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+                         env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     # two drain restarts take about a minute on an idle machine; a loaded one can take
     # several times that, and a run that finished before the signal would test nothing
     deadline = time.time() + 900
