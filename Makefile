@@ -174,7 +174,7 @@ calibrate: deps
 
 # ------------------------------------------------------------------ checks
 test: deps
-	$(PY) -m pytest -q -rs -m "not slurm"
+	$(PY) -m pytest -q -rs --durations=25 -m "not slurm"
 
 # the Slurm path against a real single-node Slurm started by the test (about 3 min; root)
 test-slurm: deps

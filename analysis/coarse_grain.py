@@ -495,7 +495,7 @@ class SiloCoarseGraining:
             if self.stresses:
                 Fw.update(stress_fields(Fw, self.p["grains"]["density"], self.B))
             Hw = float(np.mean(self.H[self.win_frames[wi]]))
-            Zs = fl.free_surface(self.win_grid.z, Fw["phi"], 0.5 * c0)
+            Zs = fl.free_surface(self.win_grid.z, Fw["phi"], fl.SURFACE_PHI_SHARE * c0)
             alpha, _ = fl.surface_angle(self.win_grid.x, Zs, 2 * D)
             # deep flow on the window grid: the silo-frame field at Z' + H; cells above the
             # deep grid's top row or without data are filled and counted
@@ -509,7 +509,7 @@ class SiloCoarseGraining:
             prof = None
             if self.side and np.isfinite(alpha):
                 prof = fl.layer_profiles(self.win_grid.x, self.win_grid.z, Fw["phi"], Fw["U"], Fw["W"],
-                                         U0w, W0w, alpha, -L / 2, 0.0, c0, 0.5 * c0, hdot=self.hdot)
+                                         U0w, W0w, alpha, -L / 2, 0.0, c0, fl.SURFACE_PHI_SHARE * c0, hdot=self.hdot)
             elif self.side:
                 self.notes.append(f"window {wi}: surface angle not measurable (too few surface "
                                   "columns); no layer profiles")

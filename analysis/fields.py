@@ -12,6 +12,14 @@ from scipy.interpolate import RegularGridInterpolator
 
 from model.scales import G
 
+# the edges of the avalanching layer, one rule for the coarse-graining and the analysis:
+# its free surface is where the solid fraction falls through this share of the packed
+# bed's c0 ...
+SURFACE_PHI_SHARE = 0.5
+# ... and its base where the speed relative to the deep flow, |V - V0|, falls below this
+# share of its peak over the window
+LAYER_SPEED_SHARE = 0.1
+
 
 def _zero_nan(a):
     return np.where(np.isfinite(a), a, 0.0)
@@ -127,7 +135,7 @@ def _tilted_lines(X, Z, alpha, x_origin, z_origin, xs, dz):
 
 
 def layer_profiles(X, Z, phi, U, W, U0, W0, alpha, x_origin, z_origin, c0, phi_c,
-                   depth_fraction=0.1, n_x=41, dz=None, hdot=0.0):
+                   depth_fraction=LAYER_SPEED_SHARE, n_x=41, dz=None, hdot=0.0):
     """Depth-integrated layer quantities along the tilted line (section 2.2, figure 13).
 
     Tilted frame at ``alpha`` through (x_origin, z_origin): x downslope, z normal. On each

@@ -41,19 +41,36 @@ def weighted_linear_fit(A: np.ndarray, y: np.ndarray, se: np.ndarray) -> dict:
 # the width ladder's orifices are b/L = 0.2 (0.25 for the tall L = 20 D run); a wider one
 # changes K over the same rows (the orifice pair b = 6 D and 9 D at L = 30 D), so it stays out
 LADDER_MAX_B_OVER_L = 0.25
-DEFAULT_SIDE_WALL = SCHEMA["contact"]["side_wall_friction"][1]   # the cases' default
+
+
+DEFAULT_CONTACT = {k: v[1] for k, v in SCHEMA["contact"].items()}
+
+
+def shipped_material(params: dict | None) -> bool:
+    """Whether a run's grains are the shipped material: every contact value but the side
+    walls' the cases' default (the side walls are the geometry's, not the material's)."""
+    return params is not None and all(params["contact"].get(k) == v for k, v in DEFAULT_CONTACT.items()
+                                      if k != "side_wall_friction")
+
+
+def default_contact(params: dict | None) -> bool:
+    """Whether a run has the cases' default contact law: the shipped material (grain
+    friction, restitution, rolling resistance, stiffness) and the default walls. A run in
+    another material (the glass-matched one) or with other side walls (the frictionless-wall
+    control) is another experiment: it joins no width ladder or K-B-D series."""
+    return params is not None and all(params["contact"].get(k) == v for k, v in DEFAULT_CONTACT.items())
 
 
 def width_ladder_member(fit: dict, params: dict) -> bool:
     """Whether a run belongs to a width ladder (lambda against L/D at one B/D): a side
-    orifice of at most LADDER_MAX_B_OVER_L of the width, the default side walls, a
+    orifice of at most LADDER_MAX_B_OVER_L of the width, the default contact law, a
     draining silo (a recirculating one has another top boundary) and deep rows clear of
     the orifice's near field. The one rule of the campaign report and the results page."""
     if params is None:
         return False
     return (fit.get("geometry") == "side"
             and fit["b"] / fit["L"] <= LADDER_MAX_B_OVER_L + 1e-9
-            and params["contact"]["side_wall_friction"] == DEFAULT_SIDE_WALL
+            and default_contact(params)
             and not params.get("drain", {}).get("recirculate", False)
             and not str(fit.get("z_min_rule", "default")).startswith("lowered")
             and math.isfinite(fit.get("K", float("nan"))))

@@ -16,16 +16,17 @@ import numpy as np
 
 from analysis import fields as fl
 from analysis import stationarity
-from analysis.results import Result
+from analysis.results import UNSET, Result, quantity
 from analysis.scoring import nrms
 from model import avalanche, scales
 
 CALIBRATION_DIR = Path(__file__).resolve().parent.parent / "dem_cases" / "calibration"
 
-# the layer's cells in a descent window: |V - V0| above this share of its peak ...
-LAYER_SPEED_SHARE = 0.1
-# ... and a solid fraction above this
-LAYER_MIN_PHI = 0.3
+# the layer's cells in a descent window: inside the edges the layer's depth h(x) is
+# measured between (analysis.fields: |V - V0| above LAYER_SPEED_SHARE of its peak, the
+# solid fraction above SURFACE_PHI_SHARE of the packed bed's c0)
+LAYER_SPEED_SHARE = fl.LAYER_SPEED_SHARE
+SURFACE_PHI_SHARE = fl.SURFACE_PHI_SHARE
 
 
 # the no-tuning prediction matches when, in the mean over the stationary windows, the
@@ -58,14 +59,16 @@ def windows(fields) -> list[dict]:
     return [s[k] for k in sorted(s) if k.startswith("window_")]
 
 
-def layer_cells(w) -> np.ndarray:
-    """The avalanching layer's cells in a descent window: |V - V0| above a tenth of its
-    peak and a solid fraction above 0.3 (none when the window has no finite |V - V0|)."""
+def layer_cells(w, c0) -> np.ndarray:
+    """The avalanching layer's cells in a descent window: |V - V0| above LAYER_SPEED_SHARE
+    of its peak and a solid fraction above SURFACE_PHI_SHARE of the packed bed's ``c0``,
+    the edges its depth h(x) is measured between (none when the window has no finite
+    |V - V0|)."""
     ds = w.get("dspeed")
     if ds is None or not np.isfinite(ds).any():
         return np.zeros(np.shape(w["phi"]), bool)
     with np.errstate(invalid="ignore"):
-        return (ds > LAYER_SPEED_SHARE * np.nanmax(ds)) & (w["phi"] > LAYER_MIN_PHI)
+        return (ds > LAYER_SPEED_SHARE * np.nanmax(ds)) & (w["phi"] > SURFACE_PHI_SHARE * c0)
 
 
 def wall_slip_speed(deep):
@@ -146,7 +149,17 @@ def _material_key(mat: dict) -> dict:
     (E / (rho_s g D) ~ 1e6) they depend on the size only through I (GDR MiDi 2004), so
     one calibration serves every D of the material."""
     grains = {k: v for k, v in mat["grains"].items() if k != "diameter"}
-    return {**mat, "grains": grains}
+    return _rounded({**mat, "grains": grains})
+
+
+def _rounded(v):
+    """Numbers to 12 significant digits: a case's friction = 0.685 is the search's
+    0.6849999999999999 (the material is the same; the float is the optimiser's)."""
+    if isinstance(v, dict):
+        return {k: _rounded(x) for k, x in v.items()}
+    if isinstance(v, float) and math.isfinite(v) and v != 0.0:
+        return float(f"{v:.12g}")
+    return v
 
 
 def calibration_for_case(case):
@@ -192,15 +205,28 @@ def window_stationarity(F, cand, lm, L, D) -> stationarity.WindowStationarity:
     return stationarity.windows_stationarity(dd, q)
 
 
-def layer_rheology(F, rho_s, D, L, cal=None) -> dict | None:
+@dataclass
+class LayerRheology(Result):
+    """The layer's local mu(I) (layer_rheology): the cells measured, the quartiles of mu in
+    bins of I (``by_I``: I_range, median, q1, q3, cells and, with a calibration, its
+    mu(I) at the bin's geometric centre), every cell's I and mu, and the calibration's
+    mu_s, mu_2 and I0 (None without one)."""
+    cells: int = quantity("layer cells with a measured mu and I", fmt="d")
+    by_I: list = quantity()
+    I: list = quantity()
+    mu: list = quantity()
+    calibration: dict | None = quantity()
+
+
+def layer_rheology(F, rho_s, D, L, c0, cal=None) -> LayerRheology | None:
     """The local friction coefficient against the inertia number inside the avalanching
     layer (fields from output.stresses), the closure (2.14) of the layer model measured
     where it acts. Per descent window, in the frame of the measured surface slope alpha
     (downslope t = (cos a, -sin a) towards the orifice wall, normal n = (sin a, cos a)):
     mu = |t.sigma.n| / n.sigma.n, I = |d u_t / d n| D / (n.sigma.n / rho_s)^1/2, with u_t
     the downslope velocity and the derivative by central differences on the window grid.
-    Cells: |V - V0| above a tenth of its peak, solid fraction above 0.3, 2 D clear of the
-    side walls. Medians and quartiles of mu in bins of I, and the calibration's mu(I)."""
+    Cells: the layer's (layer_cells), 2 D clear of the side walls. Medians and quartiles
+    of mu in bins of I, and the calibration's mu(I)."""
     out_I, out_mu = [], []
     for w in windows(F):
         if "sigma_xz" not in w or "dspeed" not in w:
@@ -216,7 +242,7 @@ def layer_rheology(F, rho_s, D, L, cal=None) -> dict | None:
         rate = np.abs(sa * dx + ca * dz)
         xx = np.broadcast_to(X[None, :], ut.shape)
         with np.errstate(invalid="ignore", divide="ignore"):
-            m = (layer_cells(w) & (snn > 0) & np.isfinite(stn)
+            m = (layer_cells(w, c0) & (snn > 0) & np.isfinite(stn)
                  & np.isfinite(rate) & (xx > -L + 2 * D) & (xx < -2 * D))
             I = rate * D / np.sqrt(snn / rho_s)
             mu = np.abs(stn) / snn
@@ -239,8 +265,8 @@ def layer_rheology(F, rho_s, D, L, cal=None) -> dict | None:
             if cal:
                 b["mu_calibration"] = float(scales.mu_of_inertia(Ic, cal["mu_s"], cal["mu_2"], cal["I0"]))
             bins.append(b)
-    return {"cells": int(I.size), "by_I": bins, "I": I.tolist(), "mu": mu.tolist(),
-            "calibration": ({k: cal[k] for k in ("mu_s", "mu_2", "I0")} if cal else None)}
+    return LayerRheology(cells=int(I.size), by_I=bins, I=I.tolist(), mu=mu.tolist(),
+                         calibration=({k: cal[k] for k in ("mu_s", "mu_2", "I0")} if cal else None))
 
 
 ANGLE_TOLERANCE_DEG = fl.ANGLE_TOLERANCE_DEG
@@ -267,33 +293,44 @@ def _quartiles(v):
     return {"median": float(med), "q1": float(q1), "q3": float(q3), "cells": int(v.size)}
 
 
-def wall_friction_summary(F, mu_w_assumed) -> dict | None:
+@dataclass
+class WallFriction(Result):
+    """The mobilised wall friction (wall_friction_summary): the assumed contact value, the
+    quartiles of |tau_w| / sigma_n in the deep flow, binned by the slip speed (where 20
+    cells or more have one) and in the avalanching layer (where the windows measure it)."""
+    assumed: float = quantity("sphere-wall contact friction")
+    deep: dict | None = quantity()
+    by_slip_speed: list = quantity(default=UNSET)
+    layer: dict = quantity(default=UNSET)
+
+
+def wall_friction_summary(F, mu_w_assumed, c0) -> WallFriction | None:
     """The wall friction the grains mobilise (fields from output.stresses): |tau_w| /
     sigma_n of the front and back walls, in the deep flow (cells with a measurable normal
-    stress) and in the avalanching layer of each descent window (cells where |V - V0|
-    exceeds a tenth of its peak and the solid fraction a third), against the assumed
-    contact value. Also binned by the slip speed (the deep front layer's speed)."""
+    stress) and in the avalanching layer of each descent window (its cells, layer_cells),
+    against the assumed contact value. Also binned by the slip speed (the deep front
+    layer's speed)."""
     deep = F["deep"]
     if "wall_mu" not in deep:
         return None
     mu, sn = deep["wall_mu"], deep["wall_sn"]
     ok = np.isfinite(mu) & (sn > 0)
-    out = {"assumed": float(mu_w_assumed), "deep": _quartiles(mu[ok])}
+    out = WallFriction(assumed=float(mu_w_assumed), deep=_quartiles(mu[ok]))
     slip = wall_slip_speed(deep)
     okb = ok & np.isfinite(slip) & (slip > 0)
     if okb.sum() >= 20:
         edges = np.percentile(slip[okb], np.linspace(0, 100, 7))
-        out["by_slip_speed"] = [
+        out.by_slip_speed = [
             {"slip_speed_range": [float(a), float(b)], **(_quartiles(mu[okb][(slip[okb] >= a) & (slip[okb] <= b)]) or {})}
             for a, b in zip(edges[:-1], edges[1:])]
     layer = []
     for w in windows(F):
         if "wall_mu" not in w:
             continue
-        m = layer_cells(w) & np.isfinite(w["wall_mu"]) & (w["wall_sn"] > 0)
+        m = layer_cells(w, c0) & np.isfinite(w["wall_mu"]) & (w["wall_sn"] > 0)
         layer.append(w["wall_mu"][m])
     if layer:
-        out["layer"] = _quartiles(np.concatenate(layer))
+        out.layer = _quartiles(np.concatenate(layer))
     return out
 
 
@@ -402,12 +439,55 @@ def layer_momentum(F, use, rho_s, B, L, D, mu_w, mu0) -> LayerMomentum | None:
                          largest_gap=max(gaps, key=lambda k: abs(gaps[k])))
 
 
+@dataclass
+class Avalanche(Result):
+    """The layer model against the DEM layer (fit.json's ``avalanche``): the closures the
+    model used and where each came from, the windows compared, the no-tuning prediction's
+    two numbers (surface angle and k_max, model against DEM) and its verdict, the model's
+    scales, and the NRMS of q and k. Only ``status`` is set when no layer is compared; a
+    field left UNSET is not written, and ``prediction_matches`` is None (null) when no
+    window is stationary, so no verdict."""
+    status: str = quantity("avalanche comparison", default=UNSET)
+    mu_w: float = quantity("mu_w of the layer model", fmt=".4f", default=UNSET)
+    mu_w_source: str = quantity(default=UNSET)
+    mu0: float = quantity("mu0 of the layer model", fmt=".4f", default=UNSET)
+    mu0_source: str = quantity(default=UNSET)
+    stationarity: dict = quantity(default=UNSET)
+    windows_used: int = quantity("descent windows used", fmt="d", default=UNSET)
+    verdict_windows: str = quantity("windows the verdicts rest on", default=UNSET)
+    chi: float = quantity("chi of the layer model", fmt=".3g", default=UNSET)
+    chi_source: str = quantity(default=UNSET)
+    chi_predicted: float = quantity("chi predicted by the calibration", fmt=".3g", default=UNSET)
+    chi_predicted_se: float | None = quantity(json="chi_predicted_se", default=UNSET)
+    mu0_fitted: float = quantity("tan(measured surface angle)", fmt=".4f", default=UNSET)
+    chi_fitted: float | None = quantity("chi fitted with mu_w to h(x) and the surface angle", fmt=".3g",
+                                        none="not determined (at the optimiser's bound)", default=UNSET)
+    closure_fit: dict = quantity(default=UNSET)
+    per_window: list = quantity(default=UNSET)
+    angle_model_minus_dem_deg: float = quantity("surface angle, model - DEM, mean over the windows", "deg",
+                                                fmt=".2f", default=UNSET)
+    k_max_model_over_dem: float = quantity("k_max, model / DEM, mean over the windows", default=UNSET)
+    depth_dem_over_model: float = quantity("layer depth, DEM / model, mean over the windows", default=UNSET)
+    prediction_matches: bool | None = quantity("the layer prediction matches (stationary windows)",
+                                               none="no verdict: no window is stationary", default=UNSET)
+    Qhat: float = quantity("Q^ (2.35)", default=UNSET)
+    h_a: float = quantity("depth scale h_a", "mm", 1e3, default=UNSET)
+    S_a: float = quantity("slope scale S_a", fmt=".4f", default=UNSET)
+    I_max: float = quantity("I_max (3.3)", default=UNSET)
+    nrms_q: float = quantity("NRMS q", default=UNSET)
+    nrms_k: float = quantity("NRMS k", default=UNSET)
+    nrms_q_flux: float = quantity("NRMS q from the total flux over the layer", default=UNSET)
+    H_windows: list = quantity(default=UNSET)
+    layer_depth_over_D: float = quantity("layer depth in grains (mean h / D of the windows used)", fmt=".1f",
+                                         default=UNSET)
+
+
 def layer_verdict(case, F, K, Q, B, D, L, c0) -> dict:
     """The layer's comparison for one run: the fit.json keys ``surface_angle_deg``,
-    ``surface_angle_deg_windows`` and ``avalanche`` always, and ``layer_rheology``,
-    ``window_stationarity`` and ``layer_momentum`` where the run has an avalanching layer.
-    The verdicts use the windows from which every tested quantity has settled
-    (window_stationarity); none settled gives no verdict."""
+    ``surface_angle_deg_windows`` and ``avalanche`` (an Avalanche) always, and
+    ``layer_rheology``, ``window_stationarity`` and ``layer_momentum`` where the run has an
+    avalanching layer, each as its JSON. The verdicts use the windows from which every
+    tested quantity has settled (window_stationarity); none settled gives no verdict."""
     p = case["params"]
     c = p["contact"]
     out = {}
@@ -417,31 +497,32 @@ def layer_verdict(case, F, K, Q, B, D, L, c0) -> dict:
     out["surface_angle_deg_windows"] = [float(np.degrees(a)) for a in alphas]
     if p["drain"].get("recirculate"):
         # grains re-inserted above the surface feed the layer from above: not the paper's layer
-        out["avalanche"] = {"status": "recirculating drain: the re-inserted grains rain onto the "
-                                      "layer, so it is not compared (deep flow only)"}
+        out["avalanche"] = Avalanche(status="recirculating drain: the re-inserted grains rain onto the "
+                                            "layer, so it is not compared (deep flow only)").to_json()
         return out
     if not wins or not alphas:
-        out["avalanche"] = {"status": "no descent window with a layer profile"}
+        out["avalanche"] = Avalanche(status="no descent window with a layer profile").to_json()
         return out
     if out["surface_angle_deg"] < 5.0:
         # a flat surface (deep silo, H^ >~ 1: uniform drawdown) has no avalanching layer
-        out["avalanche"] = {"status": f"surface nearly flat ({out['surface_angle_deg']:.1f} deg): "
-                                      "no avalanching layer to compare"}
+        out["avalanche"] = Avalanche(status=f"surface nearly flat ({out['surface_angle_deg']:.1f} deg): "
+                                            "no avalanching layer to compare").to_json()
         return out
     mu_w = c["wall_friction"]
     mu0 = math.tan(math.radians(out["surface_angle_deg"]))
     alpha = math.atan(mu0)
     cand = [w for w in wins if window_applies(float(w["attrs"]["H"]), L, alpha, D)]
     stat = stationary_windows([float(w["attrs"]["alpha"]) for w in cand])
-    av = {"mu_w": mu_w, "mu_w_source": "case contact.wall_friction",
-          "mu0": mu0, "mu0_source": "tan(measured surface angle)", "stationarity": stat}
+    av = Avalanche(mu_w=mu_w, mu_w_source="case contact.wall_friction",
+                   mu0=mu0, mu0_source="tan(measured surface angle)", stationarity=stat)
     if not cand:
-        av["status"] = "every window too close to the orifice for the tilted line"
-        av["windows_used"] = 0
-        out["avalanche"] = av
+        av.status = "every window too close to the orifice for the tilted line"
+        av.windows_used = 0
+        out["avalanche"] = av.to_json()
         return out
     cal, cal_path = calibration_for_case(case)
-    out["layer_rheology"] = layer_rheology(F, p["grains"]["density"], D, L, cal)
+    rheo = layer_rheology(F, p["grains"]["density"], D, L, c0, cal)
+    out["layer_rheology"] = rheo.to_json() if rheo is not None else None
     mu0_model = cal["mu0"] if cal else mu0
     mu_w_model = calibrated_mu_w(cal, B / D)[0] if cal and "mu_w" in cal else mu_w
     # every quantity a verdict rests on, tested for a trend across the windows; the
@@ -452,8 +533,8 @@ def layer_verdict(case, F, K, Q, B, D, L, c0) -> dict:
     out["window_stationarity"] = settled.to_json()
     first = settled.verdict_from
     use = cand if first is None else cand[first:]
-    av["windows_used"] = len(use)
-    av["verdict_windows"] = "all (none stationary: no verdict)" if first is None else f"from window {first}"
+    av.windows_used = len(use)
+    av.verdict_windows = "all (none stationary: no verdict)" if first is None else f"from window {first}"
     lm = layer_momentum(F, use, rho_s, B, L, D, mu_w_model, mu0_model)
     if lm is not None:
         lm.closure_verdict = lm.largest_gap if first is not None else None
@@ -461,21 +542,21 @@ def layer_verdict(case, F, K, Q, B, D, L, c0) -> dict:
     if cal:
         # the calibrated rheology: the avalanche is then a prediction; chi and mu_w fitted
         # (with the calibrated mu0) are a check of the closures, not used by the curves
-        av.update(mu0=cal["mu0"], mu0_source=cal_path, chi=cal["chi"], chi_source=cal_path,
-                  chi_predicted=cal["chi"], chi_predicted_se=cal.get("chi_se"), mu0_fitted=mu0)
+        av.mu0, av.mu0_source, av.chi, av.chi_source = cal["mu0"], cal_path, cal["chi"], cal_path
+        av.chi_predicted, av.chi_predicted_se, av.mu0_fitted = cal["chi"], cal.get("chi_se"), mu0
         if "mu_w" in cal:
             mw, where = calibrated_mu_w(cal, B / D)
-            av.update(mu_w=mw, mu_w_source=f"{cal_path} ({where})")
-        fitted = fit_chi(L, K, Q, B, D, av["mu_w"], av["mu0"], use)
-        av.update(chi_fitted=fitted["chi"], closure_fit=fitted)
+            av.mu_w, av.mu_w_source = mw, f"{cal_path} ({where})"
+        fitted = fit_chi(L, K, Q, B, D, av.mu_w, av.mu0, use)
+        av.chi_fitted, av.closure_fit = fitted["chi"], fitted
     else:
         fitted = fit_chi(L, K, Q, B, D, mu_w, mu0, use)
         # the curves need values: at a bound, the bound's (and the sources say so)
-        av.update(chi=fitted["chi_optimum"], mu_w=fitted["mu_w_optimum"], closure_fit=fitted,
-                  chi_fitted=fitted["chi"],
-                  chi_source="fitted with mu_w to h(x) and the surface angle (no calibration)",
-                  mu_w_source="fitted with chi to h(x) and the surface angle (no calibration)")
-    m = layer_model(L, K, Q, B, D, av["mu_w"], av["mu0"], av["chi"])
+        av.chi, av.mu_w, av.closure_fit = fitted["chi_optimum"], fitted["mu_w_optimum"], fitted
+        av.chi_fitted = fitted["chi"]
+        av.chi_source = "fitted with mu_w to h(x) and the surface angle (no calibration)"
+        av.mu_w_source = "fitted with chi to h(x) and the surface angle (no calibration)"
+    m = layer_model(L, K, Q, B, D, av.mu_w, av.mu0, av.chi)
     qm, km, qd, kd, per = [], [], [], [], []
     for w in use:
         q_, k_, dm = model_profiles(m, w)
@@ -494,27 +575,24 @@ def layer_verdict(case, F, K, Q, B, D, L, c0) -> dict:
                     "depth_mean_dem": float(np.nanmean(w["h"])), "depth_mean_model": float(np.mean(h_mod))})
     dang = np.array([x["angle_model_deg"] - x["angle_dem_deg"] for x in per])
     kr = np.array([x["k_max_model"] / x["k_max_dem"] for x in per])
-    av.update({
-        "per_window": per,
-        "angle_model_minus_dem_deg": float(np.nanmean(dang)),
-        "k_max_model_over_dem": float(np.nanmean(kr)),
-        # the DEM layer's mean depth over the model's, per window (mean over the windows)
-        "depth_dem_over_model": float(np.nanmean([x["depth_mean_dem"] / x["depth_mean_model"]
-                                                  if x["depth_mean_model"] > 0 else np.nan for x in per])),
-        # over stationary windows only (None: no window is stationary, so no verdict)
-        "prediction_matches": (prediction_matches(np.nanmean(dang), np.nanmean(kr))
-                               if first is not None else None),
-        "Qhat": m.Qhat, "h_a": m.h_a, "S_a": m.S_a,
-        "I_max": scales.max_inertia_number(Q, B, D, av["mu_w"], av["mu0"], av["chi"], c0),
-        "nrms_q": nrms(np.concatenate(qm), np.concatenate(qd)),
-        "nrms_k": nrms(np.concatenate(km), np.concatenate(kd)),
-        # the DEM q from the total downslope flux over the layer (no deep flow subtracted)
-        "nrms_q_flux": (nrms(np.concatenate(qm), np.concatenate([w["q_flux"] for w in use]))
-                        if all("q_flux" in w for w in use) else float("nan")),
-        "H_windows": [float(w["attrs"]["H"]) for w in use],
-        # grains across the layer: the measured mean depth of the windows used, in D
-        "layer_depth_over_D": float(np.nanmean(np.concatenate([w["h"] for w in use]))) / D,
-        "status": "ok",
-    })
-    out["avalanche"] = av
+    av.per_window = per
+    av.angle_model_minus_dem_deg = float(np.nanmean(dang))
+    av.k_max_model_over_dem = float(np.nanmean(kr))
+    # the DEM layer's mean depth over the model's, per window (mean over the windows)
+    av.depth_dem_over_model = float(np.nanmean([x["depth_mean_dem"] / x["depth_mean_model"]
+                                                if x["depth_mean_model"] > 0 else np.nan for x in per]))
+    # over stationary windows only (None: no window is stationary, so no verdict)
+    av.prediction_matches = prediction_matches(np.nanmean(dang), np.nanmean(kr)) if first is not None else None
+    av.Qhat, av.h_a, av.S_a = m.Qhat, m.h_a, m.S_a
+    av.I_max = scales.max_inertia_number(Q, B, D, av.mu_w, av.mu0, av.chi, c0)
+    av.nrms_q = nrms(np.concatenate(qm), np.concatenate(qd))
+    av.nrms_k = nrms(np.concatenate(km), np.concatenate(kd))
+    # the DEM q from the total downslope flux over the layer (no deep flow subtracted)
+    av.nrms_q_flux = (nrms(np.concatenate(qm), np.concatenate([w["q_flux"] for w in use]))
+                      if all("q_flux" in w for w in use) else float("nan"))
+    av.H_windows = [float(w["attrs"]["H"]) for w in use]
+    # grains across the layer: the measured mean depth of the windows used, in D
+    av.layer_depth_over_D = float(np.nanmean(np.concatenate([w["h"] for w in use]))) / D
+    av.status = "ok"
+    out["avalanche"] = av.to_json()
     return out

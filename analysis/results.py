@@ -7,7 +7,9 @@ token ``se`` becomes ``stderr`` (``K_se`` -> ``K_stderr``, ``K_se_rows`` ->
 ``K_stderr_rows``, ``Z0_se`` -> ``Z0_stderr``), and a field whose metadata gives ``json``
 keeps that key (the per-row arrays ``Jmax_se_data``, ``residual_se_data``, whose names
 predate the rule). Nested dicts (``estimators``, from ``model.calibrate``) are written
-as they are. A field declared ``optional`` is left out of the JSON while it is None.
+as they are. A field declared ``optional`` is left out of the JSON while it is None; a
+field whose value is ``UNSET`` is left out too (for results in which None is a value: "no
+verdict" is written as null, a quantity never computed not at all).
 
 A field made with ``quantity(label, unit, scale)`` is also a row of the report's table
 of fitted quantities (``Result.table``): a new fitted quantity is one field here and the
@@ -23,13 +25,28 @@ from typing import Any
 import numpy as np
 
 
+class _Unset:
+    """A field not computed for this result (left out of the JSON)."""
+
+    def __repr__(self):
+        return "UNSET"
+
+    def __bool__(self):
+        return False
+
+
+UNSET = _Unset()
+
+
 def quantity(label: str | None = None, unit: str = "", scale: float = 1.0, *, json: str | None = None,
-             optional: bool = False, default: Any = MISSING, fmt: str = ".3f", internal: bool = False):
+             optional: bool = False, default: Any = MISSING, fmt: str = ".3f", internal: bool = False,
+             none: str = "-"):
     """A dataclass field with its report label, unit (of the value times ``scale``), the
-    JSON key when it is not the rule's, whether it may be absent (None), and whether it is
-    kept for the caller only (``internal``: indices for the figures, never written)."""
+    JSON key when it is not the rule's, whether it may be absent (None), whether it is
+    kept for the caller only (``internal``: indices for the figures, never written), and
+    what the report's table says when it is None (``none``)."""
     md = {"label": label, "unit": unit, "scale": scale, "json": json, "optional": optional, "fmt": fmt,
-          "internal": internal}
+          "internal": internal, "none": none}
     if optional and default is MISSING:
         default = None
     return field(default=default, metadata=md)
@@ -66,7 +83,7 @@ class Result:
         out = {}
         for f in dataclasses.fields(self):
             v = getattr(self, f.name)
-            if f.metadata.get("internal") or (v is None and f.metadata.get("optional")):
+            if f.metadata.get("internal") or v is UNSET or (v is None and f.metadata.get("optional")):
                 continue
             out[f.metadata.get("json") or json_name(f.name)] = _plain(v)
         return out
@@ -85,13 +102,13 @@ class Result:
                 continue
             v = obj[key]
             if isinstance(v, bool) or v is None:
-                rows.append((md["label"], "-" if v is None else ("yes" if v else "no")))
+                rows.append((md["label"], md.get("none", "-") if v is None else ("yes" if v else "no")))
                 continue
             if not isinstance(v, (int, float)):
                 rows.append((md["label"], str(v)))
                 continue
             s = md["scale"]
-            text = f"{v * s:{md['fmt']}}" if math.isfinite(v) else "-"
+            text = f"{(v if s == 1.0 else v * s):{md['fmt']}}" if math.isfinite(v) else "-"
             se_name = f.name + "_se"
             if se_name in names:
                 e = obj.get(cls.json_key(se_name))

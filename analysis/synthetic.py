@@ -10,6 +10,7 @@ import struct
 
 import numpy as np
 
+from dem_cases.paper import GLASS_DENSITY
 from model.scales import G, sphere_volume
 
 COLUMNS = ("id", "type", "x", "y", "z", "vx", "vy", "vz", "radius")
@@ -152,7 +153,7 @@ def case_info(L=0.03, B=0.005, D=0.001, zf=-0.003, dt=1e-4, transient=0.0, orifi
     return {"params": {"case": {"name": "synthetic"},
                        "geometry": {"width": L, "gap": B, "orifice_height": -zf, "orifice": orifice,
                                     "orifice_opening": 0.008},
-                       "grains": {"diameter": D, "density": 2450.0},
+                       "grains": {"diameter": D, "density": GLASS_DENSITY},
                        "contact": {"wall_friction": 0.2327},
                        "drain": {"transient_widths": transient}},
             "derived": {"timestep": dt}, "toml": ""}

@@ -38,6 +38,7 @@ class RunTable:
         self.B = np.array([f["B"] for f in fits])
         self.D = np.array([f["D"] for f in fits])
         self.side_wall = np.array([p["contact"]["side_wall_friction"] if p else np.nan for p in params])
+        self.default_contact = np.array([ladder.default_contact(p) for p in params], bool)
         side = np.array([f["geometry"] == "side" for f in fits])
         near = np.array([str(f.get("z_min_rule", "default")).startswith("lowered") for f in fits])
         self.K = {"origin": np.array([f["K"] for f in fits]),
@@ -113,7 +114,7 @@ class KBD(Result):
 
 def k_b_d(t: RunTable) -> KBD | None:
     groups = {}
-    for i in np.flatnonzero(t.usable & (t.side_wall == ladder.DEFAULT_SIDE_WALL)):
+    for i in np.flatnonzero(t.usable & t.default_contact):
         groups.setdefault(round(t.LD[i]), []).append(i)
     series = {ld: np.array(sorted(g, key=lambda i: (t.B[i], t.D[i])))
               for ld, g in sorted(groups.items()) if len(set(np.round(t.BD[g], 2))) >= 2}

@@ -35,7 +35,6 @@ from model import kinematic  # noqa: E402
 from model.calibrate import PAPER_LAMBDA  # noqa: E402
 from model.scales import G  # noqa: E402
 
-DEFAULT_SIDE_WALL = ladder.DEFAULT_SIDE_WALL
 # Table 1 of the reference paper: run, B (mm), D (mm), b (mm), mdot (g/s), Q (mm^2/s), Q^, I_max
 PAPER_TABLE1 = [tuple(r.values()) for r in table1()]
 
@@ -394,6 +393,13 @@ def main(argv=None):
     recirculating = [r for r in a.runs if (Path(r) / "case.json").is_file()
                      and ladder.case_params(r).get("drain", {}).get("recirculate", False)]
     a.runs = [r for r in a.runs if r not in recirculating]
+    # and of one material: a run in another (the glass-matched one) is set beside its peer
+    # in the shipped material on the results page
+    other = [r for r in a.runs if (Path(r) / "case.json").is_file() and not ladder.shipped_material(ladder.case_params(r))]
+    if other:
+        print("campaign: runs in another material left out (compared on the results page): "
+              + ", ".join(Path(r).name for r in other))
+    a.runs = [r for r in a.runs if r not in other]
     fits = [load_fit(Path(r) / "fit.json") for r in a.runs]
     out = Path(a.out)
     tmp = out.with_name(out.name + ".tmp")
@@ -433,12 +439,12 @@ def main(argv=None):
     axes[0].legend(fontsize=7)
     # pairs at one B joined only within one width in grains (L/D) and with the default side
     # walls (a frictionless-wall control is another experiment)
-    swf = np.array([json.loads((Path(r) / "case.json").read_text())["params"]["contact"]["side_wall_friction"]
-                    if (Path(r) / "case.json").is_file() else np.nan for r in a.runs])
+    default_contact = np.array([ladder.default_contact(ladder.case_params(r) if (Path(r) / "case.json").is_file()
+                                                            else None) for r in a.runs], bool)
     LDr = np.round(np.array([f["L"] / f["D"] for f in fits]))
     for Bv in np.unique(B):
         for ld in np.unique(LDr):
-            sel = (B == Bv) & (LDr == ld) & (swf == DEFAULT_SIDE_WALL)
+            sel = (B == Bv) & (LDr == ld) & default_contact
             if len(np.unique(D[sel])) > 1:
                 o = np.argsort(D[sel])
                 axes[1].errorbar(D[sel][o] * 1e3, K[sel][o] * 1e3, yerr=Kse[sel][o] * 1e3, fmt="o-", ms=4,

@@ -49,13 +49,14 @@ def fit_run(run_dir, z_min=None) -> dict:
     old = deep_rows(deep, Q, b)
     K_all, K_all_se = calibrate.fit_kinematic_constant(Z[old], deep["Jmax"][old] / Q, L)
     Kp, Kp_se = calibrate.fit_kinematic_constant_profiles(X, Z[ok], deep["W"][ok][:, :len(X)], L, Q, K0=K)
+    wall = layer.wall_friction_summary(F, c["wall_friction"], c0)
     flow = kinematic.DeepFlow(L, K, Q)
     XX, ZZ = np.meshgrid(X, Z[ok])
     W_model = flow.W(np.clip(XX, -L, 0.0), ZZ)
     J_model = flow.J(np.clip(XX, -L, 0.0), ZZ)
     out = {
         "case": p["case"]["name"], "geometry": g["orifice"], "L": L, "B": B, "D": D, "b": b,
-        "wall_friction_mobilised": layer.wall_friction_summary(F, c["wall_friction"]),
+        "wall_friction_mobilised": wall.to_json() if wall is not None else None,
         "Q": Q, "Q_flux": Q, "Q_velocities": float(at.get("Q_velocity", float("nan"))),
         "Q_meter": float(at["Q_meter"]), "Q_ratio": float(at["Q_ratio"]),
         "H_steady": [float(v) for v in at.get("H_steady", [float("nan")] * 2)],

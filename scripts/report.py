@@ -26,7 +26,7 @@ from scripts.silo_io import (atomic_json, command_line, load_fit, load_json_outp
                               replace_dir, save_figure)
 
 from analysis.deep_flow import DeepVerdict  # noqa: E402
-from analysis.layer import (PREDICTION_ANGLE_DEG, PREDICTION_KMAX_SHARE, layer_cells,  # noqa: E402
+from analysis.layer import (PREDICTION_ANGLE_DEG, PREDICTION_KMAX_SHARE, Avalanche, layer_cells,  # noqa: E402
                             wall_slip_speed, windows)
 
 from model import avalanche, calibrate, kinematic  # noqa: E402
@@ -47,7 +47,7 @@ def fig_wall_friction(F, fit, out):
     for i, w in enumerate(windows(F)):
         if "wall_mu" not in w or w.get("dspeed") is None or not np.isfinite(w["dspeed"]).any():
             continue
-        m = layer_cells(w) & np.isfinite(w["wall_mu"]) & (w["wall_sn"] > 0)
+        m = layer_cells(w, float(F["attrs"]["c0"])) & np.isfinite(w["wall_mu"]) & (w["wall_sn"] > 0)
         ax.plot(w["speed"][m] * 1e3, w["wall_mu"][m], ".", ms=3, label=f"layer, window {i}")
     ax.axhline(wf["assumed"], color="k", ls="--", lw=1,
                label=f"sphere-wall contact coefficient = {wf['assumed']:.3f}")
@@ -629,6 +629,9 @@ def write_index(out_dir, fit, figs):
     # every labelled quantity of the deep-flow verdict (analysis.deep_flow.DeepVerdict)
     deep_table = "\n".join(f"<tr><th>{html.escape(a)}</th><td>{html.escape(b)}</td></tr>"
                            for a, b in DeepVerdict.table(fit))
+    # and of the layer comparison (analysis.layer.Avalanche)
+    layer_table = "\n".join(f"<tr><th>{html.escape(a)}</th><td>{html.escape(b)}</td></tr>"
+                            for a, b in Avalanche.table(av))
     body = "\n".join(f'<figure><img src="{f}" alt="{f}"><figcaption>{html.escape(CAPTIONS[f])}'
                      f"</figcaption></figure>" for f in figs)
     page = f"""<!doctype html><html><head><meta charset="utf-8">
@@ -646,6 +649,8 @@ orifice b = {fit['b'] * 1e3:.1f} mm ({fit['geometry']}). Numbers also in <a href
 <table>{table}</table>
 <h2>The deep-flow fit, quantity by quantity</h2>
 <table>{deep_table}</table>
+<h2>The layer comparison, quantity by quantity</h2>
+<table>{layer_table}</table>
 </body></html>
 """
     atomic_write(out_dir / "index.html", page)

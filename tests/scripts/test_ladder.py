@@ -76,7 +76,9 @@ def _fake_run(d, name, L, B, D, K, K_se, swf=0.5, peak=-0.0025):
            "Xmax_data": (-0.3 - 0.005 * np.arange(z.size)).tolist(), "Jmax_data": [0.5] * z.size,
            "nrms": {"J": 0.1, "W": 0.2}, "Q_meter": 3e-4, "Q": 3e-4, "c0": 0.57, "lambda": K / B,
            "surface_angle_deg": 25.0, "avalanche": {}}
-    params = {"case": {"name": name}, "contact": {"side_wall_friction": swf, "friction": 0.5},
+    from dem_cases.case import SCHEMA
+    contact = {**{k: v[1] for k, v in SCHEMA["contact"].items()}, "side_wall_friction": swf}
+    params = {"case": {"name": name}, "contact": contact,
               "geometry": {"width": L, "gap": B}, "grains": {"diameter": D}}
     (d / "fit.json").write_text(json.dumps(fit))
     (d / "case.json").write_text(json.dumps({"params": params}))
@@ -198,10 +200,10 @@ def test_layer_rheology_recovers_a_known_sheared_state():
            "sigma_xz": sig[0, 1] * ones, "U": ut * t[0], "W": ut * t[1], "phi": 0.55 * ones,
            "dspeed": np.abs(ut)}
     F = {"surface": {"X": X, "Zrel": Z, "window_00": win}}
-    r = layer_rheology(F, rho, D, L)
-    assert r["cells"] > 100
-    assert np.allclose(r["mu"], MU, rtol=1e-9)
-    assert np.allclose(r["I"], G * D / np.sqrt(P / rho), rtol=1e-6)
+    r = layer_rheology(F, rho, D, L, c0=0.6)
+    assert r.cells > 100
+    assert np.allclose(r.mu, MU, rtol=1e-9)
+    assert np.allclose(r.I, G * D / np.sqrt(P / rho), rtol=1e-6)
 
 
 def test_flux_balance_section_reads_each_runs_crossings(tmp_path):
@@ -232,15 +234,24 @@ def test_flux_balance_section_reads_each_runs_crossings(tmp_path):
 def test_width_ladder_membership_is_one_rule():
     """The runs a width ladder admits (analysis.ladder.width_ladder_member, used by the
     campaign report and the results page): a draining side-orifice silo with the default
-    side walls and b/L <= 0.25; each other kind of run is left out for its own reason."""
+    contact law (the shipped material, the default walls) and b/L <= 0.25; each other kind
+    of run is left out for its own reason."""
+    from dem_cases.case import SCHEMA
     base_fit = {"geometry": "side", "b": 0.006, "L": 0.030, "K": 1.5e-3, "z_min_rule": "default"}
-    base = {"contact": {"side_wall_friction": ladder.DEFAULT_SIDE_WALL}, "drain": {"recirculate": False}}
+    contact = {k: v[1] for k, v in SCHEMA["contact"].items()}
+    base = {"contact": contact, "drain": {"recirculate": False}}
     assert ladder.width_ladder_member(base_fit, base)
     assert ladder.width_ladder_member({**base_fit, "b": 0.0075}, base)          # b/L = 0.25
     assert not ladder.width_ladder_member({**base_fit, "b": 0.009}, base)       # b/L = 0.3
     assert not ladder.width_ladder_member({**base_fit, "geometry": "bottom"}, base)
     assert not ladder.width_ladder_member({**base_fit, "z_min_rule": "lowered to 2 D"}, base)
-    assert not ladder.width_ladder_member(base_fit, {**base, "contact": {"side_wall_friction": 0.0}})
+    assert not ladder.width_ladder_member(base_fit, {**base, "contact": {**contact, "side_wall_friction": 0.0}})
+    # another material (the glass-matched one's grain friction and rolling resistance)
+    assert not ladder.width_ladder_member(base_fit, {**base, "contact": {**contact, "friction": 0.685}})
+    assert not ladder.width_ladder_member(base_fit, {**base, "contact": {**contact, "rolling_friction": 0.02}})
+    # the frictionless-wall control is the shipped material; the glass-matched one is not
+    assert ladder.shipped_material({"contact": {**contact, "side_wall_friction": 0.0}})
+    assert not ladder.shipped_material({"contact": {**contact, "restitution": 0.9}})
     assert not ladder.width_ladder_member(base_fit, {**base, "drain": {"recirculate": True}})
     assert not ladder.width_ladder_member(base_fit, None)
 
