@@ -541,6 +541,7 @@ def readme_text(readme: str) -> str:
     and the mutation run (mutation_text())."""
     readme = _replace_block(readme, README_BLOCK, [ln for ln in cluster_table() if ln.startswith("|")])
     readme = _replace_block(readme, TABLE1_BLOCK, table1_summary(fits()))
+    readme = _replace_block(readme, MATERIAL_BLOCK, material_summary(fits()))
     return _replace_block(readme, MUTANTS_BLOCK, mutation_text())
 
 
@@ -664,6 +665,139 @@ def matched_material() -> list[str]:
     return rows + [""]
 
 
+def _material_peer(f, fs):
+    """The run in the shipped material that differs from ``f`` only in contact values, with
+    those values' names; (None, []) when there is none."""
+    p = _params(f)
+    for g in fs:
+        q = _params(g)
+        if g is f or not ladder.shipped_material(q):
+            continue
+        diff = ladder.differing_parameters(p, q)
+        if diff and all(d.startswith("contact.") for d in diff):
+            return g, diff
+    return None, []
+
+
+def _seed_sd(base, fs, est):
+    """The standard deviation of lambda over the realisations of ``base`` (its -s<n> seeds
+    and itself), or None with fewer than three."""
+    import re
+    lam = [_lam(g, est)[0] for g in fs if re.sub(r"-s\d+$", "", g["case"]) == base]
+    return float(np.std(lam, ddof=1)) if len(lam) >= 3 else None
+
+
+def _material_share(ship, matched):
+    """How much of the shipped material's gap to the paper's lambda the matched material
+    closes: 1 - (lambda_matched - 0.26) / (lambda_shipped - 0.26), with its error from the
+    two runs' independent errors; None when the shipped run is within 2 errors of 0.26
+    (no gap to share)."""
+    (ls, es), (lm, em) = ship, matched
+    gs, gm = ls - PAPER_LAMBDA, lm - PAPER_LAMBDA
+    if abs(gs) <= 2 * es:
+        return None
+    r = gm / gs
+    return 1 - r, float(np.hypot(em / gs, r * es / gs))
+
+
+def material_pairs(fs) -> list[str]:
+    """Each run in another material beside its peer in the shipped material (the same case
+    but for contact values): K under both estimators, lambda, the layer verdict and the
+    no-tuning prediction with each material's own calibration, and how much of the gap to
+    the paper's lambda the material accounts for."""
+    out = []
+    for f in fs:
+        if ladder.shipped_material(_params(f)):
+            continue
+        g, diff = _material_peer(f, fs)
+        if g is None:
+            out += [f"`{f['case']}` has no peer in the shipped material (the same case but for its contact values).", ""]
+            continue
+        pf, pg = _params(f)["contact"], _params(g)["contact"]
+        out += [f"`{f['case']}` against `{g['case']}`: " + ", ".join(
+            f"{d.split('.', 1)[1]} {pg[d.split('.', 1)[1]]:g} -> {pf[d.split('.', 1)[1]]:g}" for d in diff) + ".", "",
+            f"| quantity | `{g['case']}` (shipped) | `{f['case']}` (matched) | matched - shipped |", "|---|---|---|---|"]
+
+        def row(name, a, b, scale=1.0, fmt=".3f"):
+            (va, ea), (vb, eb) = a, b
+            d = f"{(vb - va) * scale:+{fmt}} ± {np.hypot(ea, eb) * scale:{fmt}}"
+            out.append(f"| {name} | {pm(va, ea, scale, fmt)} | {pm(vb, eb, scale, fmt)} | {d} |")
+        for est in ("origin", "virtual origin"):
+            key = "K" if est == "origin" else "K_virtual_origin"
+            row(f"K, {est} (mm)", (g[key], g[key + "_stderr"]), (f[key], f[key + "_stderr"]), 1e3)
+            row(f"lambda, {est}", _lam(g, est), _lam(f, est))
+        row("Z0 (mm)", (g["Z0"], g["Z0_stderr"]), (f["Z0"], f["Z0_stderr"]), 1e3, ".1f")
+        out.append(f"| rows (mm) | {g['Z_range'][0] * 1e3:.0f}-{g['Z_range'][1] * 1e3:.0f} | "
+                   f"{f['Z_range'][0] * 1e3:.0f}-{f['Z_range'][1] * 1e3:.0f} | |")
+        out.append(f"| Q meter (mm²/s) | {g['Q_meter'] * 1e6:.1f} | {f['Q_meter'] * 1e6:.1f} | "
+                   f"{(f['Q_meter'] / g['Q_meter'] - 1) * 100:+.1f} % |")
+        out.append(f"| surface angle, windows' mean (deg) | {g['surface_angle_deg']:.1f} | {f['surface_angle_deg']:.1f} | "
+                   f"{f['surface_angle_deg'] - g['surface_angle_deg']:+.1f} |")
+        for name, fn in (("calibration the layer model used", lambda x: (x.get("avalanche") or {}).get("mu0_source", "-")),
+                         ("surface angle, model - DEM (deg)",
+                          lambda x: _fmt_opt((x.get("avalanche") or {}).get("angle_model_minus_dem_deg"), "+.1f")),
+                         ("k_max, model / DEM", lambda x: _fmt_opt((x.get("avalanche") or {}).get("k_max_model_over_dem"), ".2f")),
+                         ("prediction matches", lambda x: _verdict((x.get("avalanche") or {}).get("prediction_matches"))),
+                         ("closure that departs most", lambda x: _closure(x))):
+            out.append(f"| {name} | {fn(g)} | {fn(f)} | |")
+        out.append("")
+        for est in ("origin", "virtual origin"):
+            sh = _material_share(_lam(g, est), _lam(f, est))
+            lm, em = _lam(f, est)
+            sd = _seed_sd(g["case"], fs, est)
+            out.append(f"- {est}: " + (f"the material accounts for {sh[0]:.2f} ± {sh[1]:.2f} of the shipped run's gap "
+                                       f"to the paper's lambda = {PAPER_LAMBDA}" if sh else
+                                       f"the shipped run is within 2 errors of the paper's {PAPER_LAMBDA}: no gap to share")
+                       + f"; at fixed (matched) material lambda - {PAPER_LAMBDA} = {lm - PAPER_LAMBDA:+.3f} ± {em:.3f} remains"
+                       + (f" (the seeds of `{g['case']}` scatter by {sd:.3f} in lambda)" if sd is not None else "") + ".")
+        out.append("")
+    return out or ["No reference run in another material is committed yet.", ""]
+
+
+def _fmt_opt(v, fmt):
+    return "-" if v is None or not np.isfinite(v) else format(v, fmt)
+
+
+def _verdict(v):
+    return "no verdict (no stationary window)" if v is None else ("yes" if v else "no")
+
+
+def _closure(f):
+    lm = f.get("layer_momentum") or {}
+    if not lm:
+        return "-"
+    v = lm.get("closure_verdict")
+    gap = (lm.get("closure_gaps") or {}).get(lm.get("largest_gap"))
+    return (f"{lm.get('largest_gap')} ({gap:+.3f} of the slope)" if gap is not None else str(lm.get("largest_gap"))) \
+        + ("" if v else "; no verdict (no stationary window)")
+
+
+MATERIAL_BLOCK = ("<!-- matched material: generated by scripts/results_page.py -->", "<!-- end of matched material -->")
+
+
+def material_summary(fs) -> list[str]:
+    """The README's lines on the matched material: lambda of each pair under both
+    estimators and the share of the gap to the paper's lambda that is material."""
+    lines = []
+    for f in fs:
+        if ladder.shipped_material(_params(f)):
+            continue
+        g, _ = _material_peer(f, fs)
+        if g is None:
+            continue
+        parts = []
+        for est in ("origin", "virtual origin"):
+            (ls, es), (lm, em) = _lam(g, est), _lam(f, est)
+            sh = _material_share((ls, es), (lm, em))
+            parts.append(f"{est}: lambda {ls:.3f} ± {es:.3f} -> {lm:.3f} ± {em:.3f}"
+                         + (f", {sh[0]:.2f} ± {sh[1]:.2f} of the gap to {PAPER_LAMBDA} is material" if sh else
+                            f" (the shipped run is within 2 errors of {PAPER_LAMBDA})")
+                         + f", {lm - PAPER_LAMBDA:+.3f} ± {em:.3f} remains at fixed material")
+        lines.append(f"`{f['case']}` against `{g['case']}`: " + "; ".join(parts) + ".")
+    return lines or ["No reference run in the glass-matched material is committed yet "
+                     "(`dem_cases/cases/ref-l30-b5-jop.toml`, `ref-l60-b5-jop.toml`)."]
+
+
 def page() -> str:
     fs = fits()
     lines = ["# Results of the reference campaign", "",
@@ -688,6 +822,7 @@ def page() -> str:
              *layer_table(fs), "",
              "## Table 1 side by side", "", *table1_analogue(fs), "",
              "## A material matched to the paper's glass beads", "", *matched_material(), *material_search(),
+             "### The reference in the matched material", "", *material_pairs(fs),
              "## The paper's scale on a cluster", "", *cluster_table()]
     return "\n".join(lines)
 

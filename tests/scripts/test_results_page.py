@@ -40,3 +40,16 @@ def test_an_applied_factor_far_below_the_scatter_is_called_too_small():
 def test_runs_without_a_realisation_give_no_table():
     lines = results_page.seeds([_fit("a", 1.0e-3, 5e-5), _fit("b", 1.1e-3, 5e-5)])
     assert lines[0].startswith("No committed realisations")
+
+
+def test_the_material_share_of_the_gap_to_the_papers_lambda():
+    """1 - (lambda_matched - 0.26) / (lambda_shipped - 0.26) with the two runs' independent
+    errors: 0.36 +- 0.01 against 0.31 +- 0.01 closes half the gap 0.10, with the error
+    hypot(0.01 / 0.10, 0.5 x 0.01 / 0.10) = 0.1118 by first-order propagation; a shipped
+    run within two errors of 0.26 has no gap to share."""
+    from scripts.results_page import _material_share
+    share, se = _material_share((0.36, 0.01), (0.31, 0.01))
+    assert abs(share - 0.5) < 1e-12 and abs(se - 0.111803398874989) < 1e-12
+    assert _material_share((0.27, 0.01), (0.25, 0.01)) is None
+    # a matched material further from 0.26 than the shipped one gives a negative share
+    assert _material_share((0.36, 0.01), (0.41, 0.01))[0] < 0
