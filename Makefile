@@ -22,7 +22,7 @@ CAMPAIGN_SRC := scripts/campaign.py scripts/silo_io.py $(addprefix analysis/,lad
 RENDER_SRC   := dem_cases/case.py dem_cases/render.py dem_cases/template/in.silo.tmpl
 CALIBRATIONS := $(wildcard dem_cases/calibration/*.json)
 
-.PHONY: help deps liggghts venv demo run render plateau estimate publish refit-reference reference reference-campaign screenshots reference-versions results-page decomposition crossings coarse-grain fit report campaign calibrate test test-slurm bench step-cost mutants figures clean-case
+.PHONY: help deps liggghts venv demo run render plateau estimate publish refit-reference reference reference-campaign screenshots reference-versions results-page decomposition crossings coarse-grain fit report campaign calibrate test test-all test-slurm bench step-cost mutants figures clean-case
 # The stages' outputs are never deleted as intermediates, yet a missing one is rebuilt: the
 # case's own are named explicitly below (render ... plateau), which keeps them out of make's
 # intermediate class; .PRECIOUS keeps the other cases' (a campaign's) after the build.
@@ -33,6 +33,7 @@ CALIBRATIONS := $(wildcard dem_cases/calibration/*.json)
 help:  ## list the targets
 	@echo "make demo                 run the default case end to end (installs what is missing)"
 	@echo "make test                 run the test suite (includes one real LIGGGHTS run of ci-tiny)"
+	@echo "make test-all             the suite with the variants make test leaves out (tests marked exhaustive)"
 	@echo "make estimate CASE=name   grains, steps, particle-steps and expected wall time (NP ranks)"
 	@echo "make run CASE=name NP=2   DEM run of one case (resumes after an interruption)"
 	@echo "make report CASE=name     coarse-grain, fit and report one case"
@@ -174,6 +175,10 @@ calibrate: deps
 
 # ------------------------------------------------------------------ checks
 test: deps
+	$(PY) -m pytest -q -rs --durations=25 -m "not slurm and not exhaustive"
+
+# make test and the variants it leaves out (tests marked exhaustive)
+test-all: deps
 	$(PY) -m pytest -q -rs --durations=25 -m "not slurm"
 
 # the Slurm path against a real single-node Slurm started by the test (about 3 min; root)

@@ -101,7 +101,10 @@ def live_liggghts_in(d: Path) -> list[int]:
 # (ranks, signal to the runner alone): a SIGKILL of the runner must take LIGGGHTS with it
 # (parent-death signal), Ctrl-C must stop it cleanly; with one rank LIGGGHTS writes to a
 # block-buffered pipe unless forced to line-buffer, which broke resuming
-@pytest.mark.parametrize("np_,sig", [(2, signal.SIGKILL), (1, signal.SIGKILL), (1, signal.SIGINT)],
+# (np1-kill repeats np2-kill's path and np1-ctrl-c's rank count: make test-all runs it)
+@pytest.mark.parametrize("np_,sig", [(2, signal.SIGKILL),
+                                     pytest.param(1, signal.SIGKILL, marks=pytest.mark.exhaustive),
+                                     (1, signal.SIGINT)],
                          ids=["np2-kill", "np1-kill", "np1-ctrl-c"])
 def test_resume_after_kill(tiny_run, tmp_path, np_, sig):
     d = tmp_path / "killed"
