@@ -19,10 +19,15 @@ from analysis.synthetic import DEM_NOISE
 from model import calibrate
 
 GEOMETRIES = geometries()
+# make test takes the geometries that bound the others: the default case, the bottom
+# orifice, the widest silo with the widest gap, and the larger grain in the narrowest gap;
+# make test-all adds every other shipped geometry
+BOUNDING = {"demo", "bottom", "ref-l60-b8", "ref-l30-b4-d125"}
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("geo", GEOMETRIES, ids=[g[0] for g in GEOMETRIES])
+@pytest.mark.parametrize("geo", [g if g[0] in BOUNDING else pytest.param(g, marks=pytest.mark.exhaustive)
+                                 for g in GEOMETRIES], ids=[g[0] for g in GEOMETRIES])
 def test_known_K_and_Q_at_every_shipped_geometry(tmp_path, geo):
     g = geo[1]
     fit, Qm = measure(tmp_path, np.random.default_rng(20261214), **g)
