@@ -258,7 +258,10 @@ def _grid_variant(d, grid):
     return d
 
 
+# two more ci-tiny runs (about 7 min): the cluster deck's X x Z grid changes rarely, so
+# make test-all runs it, not make test
 @pytest.mark.slow
+@pytest.mark.exhaustive
 def test_x_by_z_grids_match_one_and_two_ranks(tiny_run, tmp_path):
     """ci-tiny on a 2 x 2 and a 4 x 2 X x Z grid (ranks oversubscribed on this machine)
     against 1 rank and 2 X slabs: no grain lost at the sub-domain borders, the box top
