@@ -58,7 +58,8 @@ def default_contact(params: dict | None) -> bool:
     friction, restitution, rolling resistance, stiffness) and the default walls. A run in
     another material (the glass-matched one) or with other side walls (the frictionless-wall
     control) is another experiment: it joins no width ladder or K-B-D series."""
-    return params is not None and all(params["contact"].get(k) == v for k, v in DEFAULT_CONTACT.items())
+    return (shipped_material(params)
+            and params["contact"].get("side_wall_friction") == DEFAULT_CONTACT["side_wall_friction"])
 
 
 def width_ladder_member(fit: dict, params: dict) -> bool:

@@ -238,12 +238,17 @@ def _seed_values(f) -> dict:
             "k_max, windows' mean (10⁻⁶ m³/s²)": win("k_max", 1e6)}
 
 
+def _seed_base(case: str) -> str:
+    """A case's name without its -s<n> seed suffix: realisations share it."""
+    import re
+    return re.sub(r"-s\d+$", "", case)
+
+
 def seeds(fs) -> list[str]:
     """Realisations: runs whose case names differ only by a -s<n> suffix (the seed)."""
-    import re
     groups = {}
     for f in fs:
-        groups.setdefault(re.sub(r"-s\d+$", "", f["case"]), []).append(f)
+        groups.setdefault(_seed_base(f["case"]), []).append(f)
     out = []
     for base, g in sorted(groups.items()):
         if len(g) < 2:
@@ -682,8 +687,7 @@ def _material_peer(f, fs):
 def _seed_sd(base, fs, est):
     """The standard deviation of lambda over the realisations of ``base`` (its -s<n> seeds
     and itself), or None with fewer than three."""
-    import re
-    lam = [_lam(g, est)[0] for g in fs if re.sub(r"-s\d+$", "", g["case"]) == base]
+    lam = [_lam(g, est)[0] for g in fs if _seed_base(g["case"]) == base]
     return float(np.std(lam, ddof=1)) if len(lam) >= 3 else None
 
 
