@@ -6,16 +6,20 @@ Copies case.json, fields.h5, fit.json, run.json, fill.json, outflow.txt and the 
 folder (figures, summary.json, index.html), never dumps or restarts, and writes
 PROVENANCE.md: the harness commit that coarse-grained and fitted the run, the LIGGGHTS
 version and rank count, the wall times and the commands that rebuild each file. A run
-that is not complete (no dumps.done, fit.json or report) is refused.
+that is not complete (no dumps.done, fit.json or report) is refused, and so is one whose
+fields.h5 or fit.json was made by uncommitted code. A case published before is moved
+aside to runs/.replaced/, never deleted.
 """
 from __future__ import annotations
 
 import json
 import shutil
 import sys
+import time
 from pathlib import Path
 
 from dem_cases.atomic import atomic_write
+from dem_cases.provenance import VERSION_FALLBACK, harness_version
 from scripts.silo_io import ROOT, command_line, load_fields
 
 FILES = ("case.json", "fields.h5", "fit.json", "run.json", "fill.json", "outflow.txt")
@@ -24,12 +28,30 @@ OPTIONAL = ("plateau.json",   # the kernel-width plateau, when made (the report 
             "decomposition.json", "decomposition.png")   # the load balance of processor grids
 
 
-def publish(run_dir, ref_root=ROOT / "reference") -> Path:
+def committed_version(version, what) -> str:
+    """``version`` when it names a commit; an error naming ``what`` when it was made from
+    uncommitted code ("-dirty") or outside a git checkout ("unknown"), since then no commit
+    says which code made it (reference/VERSIONS.md lists each published file's commit)."""
+    v = str(version)
+    if v.endswith("-dirty") or v == VERSION_FALLBACK or not v:
+        raise SystemExit(f"error: {what} was made by harness version {v!r}, not by a commit: "
+                         "commit the code, move the file aside and make it again "
+                         "(`make report CASE=...` remakes fields.h5, fit.json and the report)")
+    return v
+
+
+def publish(run_dir, ref_root=ROOT / "reference", aside_root=ROOT / "runs" / ".replaced") -> Path:
+    """Copy a finished run to ``ref_root``/<case>. A case published before is moved to
+    ``aside_root``/<case>-<UTC time> first, never deleted."""
     run_dir = Path(run_dir)
     need = [f for f in ("dumps.done", "report/index.html", *FILES) if not (run_dir / f).exists()]
     if need:
         raise SystemExit(f"error: {run_dir} is not complete (missing {', '.join(need)}): "
                          "run `make report CASE=...` first")
+    committed_version(load_fields(run_dir / "fields.h5")["attrs"].get("harness_version"),
+                      f"{run_dir / 'fields.h5'}")
+    committed_version(json.loads((run_dir / "fit.json").read_text()).get("fit_harness_version"),
+                      f"{run_dir / 'fit.json'}")
     case = json.loads((run_dir / "case.json").read_text())["params"]["case"]["name"]
     out = Path(ref_root) / case
     tmp = out.with_name(out.name + ".tmp")
@@ -59,7 +81,10 @@ def publish(run_dir, ref_root=ROOT / "reference") -> Path:
   folder alone.
 """)
     if out.exists():
-        shutil.rmtree(out)
+        aside = Path(aside_root) / f"{case}-{time.strftime('%Y%m%dT%H%M%SZ', time.gmtime())}"
+        aside.parent.mkdir(parents=True, exist_ok=True)
+        out.rename(aside)
+        print(f"the case published before is now {aside}")
     tmp.rename(out)
     return out
 
@@ -72,6 +97,7 @@ def refit(ref_dir) -> Path:
     ref_dir = Path(ref_dir)
     if not (ref_dir / "fields.h5").is_file() or not (ref_dir / "PROVENANCE.md").is_file():
         raise SystemExit(f"error: {ref_dir} is not a published reference case (no fields.h5 or PROVENANCE.md)")
+    committed_version(harness_version(), f"a refit of {ref_dir} (the fit and report code in this checkout)")
     # the fit's and the report's own command lines, as make runs them
     for module in ("fit", "report"):
         done = subprocess.run([sys.executable, "-m", f"scripts.{module}", str(ref_dir)], cwd=ROOT)
