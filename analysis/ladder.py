@@ -161,12 +161,19 @@ def case_params(run_dir: Path) -> dict:
 
 
 def differing_parameters(a: dict, b: dict) -> list[str]:
-    """Dotted names of the parameters in which two cases differ (name and description aside)."""
+    """Dotted names of the parameters in which two cases differ (name and description aside).
+    A key the schema has and a case's stored parameters lack (a case written before the key
+    existed) stands at the schema's default, which is what the case file left it at."""
+    def value(p, sec, k):
+        sec_p = p.get(sec, {})
+        if k in sec_p:
+            return sec_p[k]
+        return SCHEMA.get(sec, {}).get(k, (None, None))[1]
     out = []
     for sec in sorted(set(a) | set(b)):
         if sec == "case":
             continue
         for k in sorted(set(a.get(sec, {})) | set(b.get(sec, {}))):
-            if a.get(sec, {}).get(k) != b.get(sec, {}).get(k):
+            if value(a, sec, k) != value(b, sec, k):
                 out.append(f"{sec}.{k}")
     return out

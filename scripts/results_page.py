@@ -741,8 +741,9 @@ def material_pairs(fs) -> list[str]:
         # paper's Beverloo fit to its Table 1 at the run's b and D (one law for both runs,
         # so their difference is the Q meter row's)
         out.append(f"| Q meter / paper's Beverloo fit | {pm(*beverloo_ratio(pb, g['Q_meter'], g['b'], g['D']))} | "
-                   f"{pm(*beverloo_ratio(pb, f['Q_meter'], f['b'], f['D']))} | within 10 %: "
-                   f"{'yes' if abs(beverloo_ratio(pb, f['Q_meter'], f['b'], f['D'])[0] - 1) <= 0.1 else 'no'} |")
+                   f"{pm(*beverloo_ratio(pb, f['Q_meter'], f['b'], f['D']))} | matched: "
+                   f"{(beverloo_ratio(pb, f['Q_meter'], f['b'], f['D'])[0] - 1) * 100:+.1f} % from the fit, within "
+                   f"10 %: {'yes' if abs(beverloo_ratio(pb, f['Q_meter'], f['b'], f['D'])[0] - 1) <= 0.1 else 'no'} |")
         out.append(f"| surface angle, windows' mean (deg) | {g['surface_angle_deg']:.1f} | {f['surface_angle_deg']:.1f} | "
                    f"{f['surface_angle_deg'] - g['surface_angle_deg']:+.1f} |")
         for name, fn in (("calibration the layer model used", lambda x: (x.get("avalanche") or {}).get("mu0_source", "-")),

@@ -277,3 +277,19 @@ def test_the_verdicts_compute_without_the_campaign_script(tmp_path):
     assert kb.to_json()["by_L_over_D"]["30"]["origin"]["preferred"] == "K = lambda B"
     assert kb.verdict_L_over_D is None                     # one grain size: no verdict width
     assert av.side_wall_pairs(t) == [(1, 4)]
+
+
+def test_a_key_older_cases_lack_stands_at_its_default():
+    """A case stored before a key existed is compared at the schema's default for it: a new
+    case that leaves the key at its default differs only where it truly differs."""
+    from dem_cases.case import SCHEMA, load_case
+    from scripts.silo_io import ROOT
+    new = load_case(ROOT / "dem_cases" / "cases" / "ref-l30-b5.toml").params
+    old = json.loads(json.dumps(new))
+    del old["drain"]["windows"]          # written before the key existed
+    assert ladder.differing_parameters(new, old) == []
+    new["drain"]["windows"] = SCHEMA["drain"]["windows"][1] + 2
+    assert ladder.differing_parameters(new, old) == ["drain.windows"]
+    new["drain"]["windows"] = SCHEMA["drain"]["windows"][1]
+    new["contact"]["friction"] += 0.1
+    assert ladder.differing_parameters(new, old) == ["contact.friction"]
