@@ -388,6 +388,7 @@ def main(argv=None):
     ap.add_argument("runs", nargs="+")
     ap.add_argument("-o", "--out", default="reports/campaign")
     a = ap.parse_args(argv)
+    every_run = list(a.runs)   # the Table 1 analogue lists them all
     # the campaign is of draining silos; a recirculating run (drain.recirculate) holds H and
     # its rows reach far higher, so it is set beside its draining peers on the results page
     recirculating = [r for r in a.runs if (Path(r) / "case.json").is_file()
@@ -571,10 +572,12 @@ def main(argv=None):
     summary.update(fout)
     # table
     rows = []
-    for run, f in zip(a.runs, fits):
+    for run in every_run:
+        f = load_fit(Path(run) / "fit.json")
         av = f.get("avalanche", {})
         rho_s = ladder.case_params(run)["grains"]["density"]
-        rows.append({"case": f["case"], "B_mm": f["B"] * 1e3, "D_mm": f["D"] * 1e3, "b_mm": f["b"] * 1e3,
+        mark = (" (recirculating)" if run in recirculating else " (other material)" if run in other else "")
+        rows.append({"case": f["case"] + mark, "B_mm": f["B"] * 1e3, "D_mm": f["D"] * 1e3, "b_mm": f["b"] * 1e3,
                      "mdot_g_s": f["Q_meter"] * f["c0"] * f["B"] * rho_s * 1e3,
                      "Q_mm2_s": f["Q"] * 1e6, "Q_meter_mm2_s": f["Q_meter"] * 1e6,
                      "Qhat": av.get("Qhat"), "I_max": av.get("I_max"), "K_mm": f["K"] * 1e3,
@@ -607,9 +610,11 @@ img{{max-width:100%}}</style></head><body>
 {(f"K = K0 + lambda B: K0 = {affine['K0'] * 1e3:.2f} +- {affine['K0_stderr'] * 1e3:.2f} mm, "
   f"lambda = {affine['lambda']:.3f} +- {affine['lambda_stderr']:.3f} (chi^2/dof {affine['chi2_dof']:.1f}).")
  if affine else "K = K0 + lambda B needs runs at two gaps or more."}
-Numbers in <a href="summary.json">summary.json</a>.{(" Not in this campaign (recirculating drains, compared "
+Numbers in <a href="summary.json">summary.json</a>.{(" Not in this campaign's fits (recirculating drains, compared "
  "with their draining peers in docs/results.md): " + html.escape(", ".join(Path(r).name for r in recirculating)) + ".")
- if recirculating else ""}</p>
+ if recirculating else ""}{(" Nor are the runs in another material (compared with their peers in the shipped "
+ "material in docs/results.md): " + html.escape(", ".join(Path(r).name for r in other)) + ".")
+ if other else ""} All of them are in the Table 1 analogue at the end.</p>
 {"".join(vparts)}
 {body}
 <h2>Runs in the form of Table 1 (DEM above, the paper's experiments below)</h2>

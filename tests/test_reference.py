@@ -18,10 +18,17 @@ def test_reference_report_rebuilds_from_committed_outputs(tmp_path):
     s = json.loads((tmp_path / "rep" / "summary.json").read_text())
     # the campaign is of the draining runs; a recirculating one is named on the page and
     # compared with its draining peers in docs/results.md
-    recirc = [c for c in CASES if json.loads((c / "case.json").read_text())["params"]["drain"].get("recirculate")]
-    assert s["runs"] == [json.loads((c / "fit.json").read_text())["case"] for c in CASES if c not in recirc]
+    from analysis.ladder import shipped_material
+    params = {c: json.loads((c / "case.json").read_text())["params"] for c in CASES}
+    recirc = [c for c in CASES if params[c]["drain"].get("recirculate")]
+    # and of one material: a run in another is set beside its shipped peer there too
+    other = [c for c in CASES if not shipped_material(params[c])]
+    assert s["runs"] == [json.loads((c / "fit.json").read_text())["case"] for c in CASES
+                         if c not in recirc and c not in other]
     page = (tmp_path / "rep" / "index.html").read_text()
-    assert all(c.name in page for c in recirc)
+    assert all(c.name in page for c in recirc + other)
+    # the Table 1 analogue lists every committed run, those left out of the fits included
+    assert [r["case"].split(" (")[0] for r in s["table"]] == [c.name for c in CASES]
 
 
 @pytest.mark.parametrize("case", CASES, ids=[c.name for c in CASES])
