@@ -737,13 +737,11 @@ def material_pairs(fs) -> list[str]:
         out.append(f"| Q meter (mm²/s) | {g['Q_meter'] * 1e6:.1f} | {f['Q_meter'] * 1e6:.1f} | "
                    f"{(f['Q_meter'] / g['Q_meter'] - 1) * 100:+.1f} % |")
         # the matched material's third target: the metered discharge within 10 % of the
-        # paper's Beverloo fit to its Table 1 at the run's b and D
         # paper's Beverloo fit to its Table 1 at the run's b and D (one law for both runs,
         # so their difference is the Q meter row's)
-        out.append(f"| Q meter / paper's Beverloo fit | {pm(*beverloo_ratio(pb, g['Q_meter'], g['b'], g['D']))} | "
-                   f"{pm(*beverloo_ratio(pb, f['Q_meter'], f['b'], f['D']))} | matched: "
-                   f"{(beverloo_ratio(pb, f['Q_meter'], f['b'], f['D'])[0] - 1) * 100:+.1f} % from the fit, within "
-                   f"10 %: {'yes' if abs(beverloo_ratio(pb, f['Q_meter'], f['b'], f['D'])[0] - 1) <= 0.1 else 'no'} |")
+        rg, rf = (beverloo_ratio(pb, x["Q_meter"], x["b"], x["D"]) for x in (g, f))
+        out.append(f"| Q meter / paper's Beverloo fit | {pm(*rg)} | {pm(*rf)} | matched: "
+                   f"{(rf[0] - 1) * 100:+.1f} % from the fit, within 10 %: {'yes' if abs(rf[0] - 1) <= 0.1 else 'no'} |")
         out.append(f"| surface angle, windows' mean (deg) | {g['surface_angle_deg']:.1f} | {f['surface_angle_deg']:.1f} | "
                    f"{f['surface_angle_deg'] - g['surface_angle_deg']:+.1f} |")
         for name, fn in (("calibration the layer model used", lambda x: (x.get("avalanche") or {}).get("mu0_source", "-")),
@@ -792,6 +790,7 @@ def material_summary(fs) -> list[str]:
     """The README's lines on the matched material: lambda of each pair under both
     estimators and the share of the gap to the paper's lambda that is material."""
     lines = []
+    pb = paper_beverloo()
     for f in fs:
         if ladder.shipped_material(_params(f)):
             continue
@@ -806,7 +805,6 @@ def material_summary(fs) -> list[str]:
                          + (f", {sh[0]:.2f} ± {sh[1]:.2f} of the gap to {PAPER_LAMBDA} is material" if sh else
                             f" (the shipped run is within 2 errors of {PAPER_LAMBDA})")
                          + f", {lm - PAPER_LAMBDA:+.3f} ± {em:.3f} remains at fixed material")
-        pb = paper_beverloo()
         rg, rf = (beverloo_ratio(pb, x["Q_meter"], x["b"], x["D"]) for x in (g, f))
         parts.append(f"metered discharge over the paper's Beverloo fit {pm(*rg, f='.2f')} -> {pm(*rf, f='.2f')}")
         lines.append(f"`{f['case']}` against `{g['case']}`: " + "; ".join(parts) + ".")
