@@ -30,13 +30,14 @@ from analysis import verdicts as av  # noqa: E402
 from scripts.silo_io import atomic_json, command_line, load_fit, replace_dir, save_figure  # noqa: E402
 
 from dem_cases.case import SCHEMA  # noqa: E402
-from dem_cases.paper import table1  # noqa: E402
+from dem_cases.paper import table1 as paper_table1  # noqa: E402
+from analysis import table1  # noqa: E402
 from model import kinematic  # noqa: E402
 from model.calibrate import PAPER_LAMBDA  # noqa: E402
 from model.scales import G  # noqa: E402
 
 # Table 1 of the reference paper: run, B (mm), D (mm), b (mm), mdot (g/s), Q (mm^2/s), Q^, I_max
-PAPER_TABLE1 = [tuple(r.values()) for r in table1()]
+PAPER_TABLE1 = [tuple(r.values()) for r in paper_table1()]
 
 
 # ------------------------------------------------------------------ verdicts
@@ -572,29 +573,40 @@ def main(argv=None):
     summary.update(fout)
     # table
     rows = []
+    pb = table1.paper_beverloo()
     for run in every_run:
         f = load_fit(Path(run) / "fit.json")
-        av = f.get("avalanche", {})
         rho_s = ladder.case_params(run)["grains"]["density"]
         mark = (" (recirculating)" if run in recirculating else " (other material)" if run in other else "")
         rows.append({"case": f["case"] + mark, "B_mm": f["B"] * 1e3, "D_mm": f["D"] * 1e3, "b_mm": f["b"] * 1e3,
                      "mdot_g_s": f["Q_meter"] * f["c0"] * f["B"] * rho_s * 1e3,
                      "Q_mm2_s": f["Q"] * 1e6, "Q_meter_mm2_s": f["Q_meter"] * 1e6,
-                     "Qhat": av.get("Qhat"), "I_max": av.get("I_max"), "K_mm": f["K"] * 1e3,
+                     **table1.row(run, f, pb), "K_mm": f["K"] * 1e3,
                      "lambda": f["lambda"], "surface_angle_deg": f["surface_angle_deg"]})
     summary["table"] = rows
+    summary["paper_beverloo"] = {k: pb[k] for k in ("C", "C_se", "k", "k_se", "camera_over_scale")}
     def cell(v, fmt):
         return "-" if v is None or (isinstance(v, float) and not math.isfinite(v)) else format(v, fmt)
+    def pm_cell(v, se, fmt):
+        return "-" if v is None else f"{format(v, fmt)} +- {format(se, fmt)}" if se is not None else format(v, fmt)
     head = ("run", "B (mm)", "D (mm)", "b (mm)", "mdot (g/s)", "Q (mm^2/s)", "Q meter", "Q^", "I_max",
+            "Q meter / paper's Beverloo fit", "camera / gap average", "camera / meter",
             "K (mm)", "lambda", "angle (deg)")
     trs = "\n".join("<tr>" + "".join(f"<td>{x}</td>" for x in (
         html.escape(r["case"]), cell(r["B_mm"], ".1f"), cell(r["D_mm"], ".2f"), cell(r["b_mm"], ".1f"),
         cell(r["mdot_g_s"], ".2f"), cell(r["Q_mm2_s"], ".0f"), cell(r["Q_meter_mm2_s"], ".0f"),
-        cell(r["Qhat"], ".2f"), cell(r["I_max"], ".3f"), cell(r["K_mm"], ".3f"), cell(r["lambda"], ".3f"),
+        cell(r["Qhat"], ".2f"), cell(r["I_max"], ".3f"),
+        pm_cell(r["Q_meter_over_beverloo"], r["Q_meter_over_beverloo_se"], ".2f"),
+        pm_cell(r["camera_over_gap"], r["camera_over_gap_se"], ".3f"), cell(r["camera_over_meter"], ".3f"),
+        cell(r["K_mm"], ".3f"), cell(r["lambda"], ".3f"),
         cell(r["surface_angle_deg"], ".1f"))) + "</tr>" for r in rows)
-    ptrs = "\n".join("<tr>" + "".join(f"<td>{x}</td>" for x in (f"paper {r[0]}", r[1], r[2], r[3], r[4], r[5],
-                                                                "-", r[6], r[7], "-", "-", "-")) + "</tr>"
-                     for r in PAPER_TABLE1)
+    # the paper's rows: its camera discharge Q over the scale's mdot / (c0 rho_s B) is its
+    # "camera / meter" (c0 = dem_cases.paper.SOLID_FRACTION)
+    from dem_cases.paper import GLASS_DENSITY, SOLID_FRACTION
+    ptrs = "\n".join("<tr>" + "".join(f"<td>{x}</td>" for x in (
+        f"paper {r[0]}", r[1], r[2], r[3], r[4], r[5], "-", r[6], r[7], "-", "-",
+        f"{r[5] * 1e-6 / (r[4] * 1e-3 / (SOLID_FRACTION * GLASS_DENSITY * r[1] * 1e-3)):.3f}",
+        "-", "-", "-")) + "</tr>" for r in PAPER_TABLE1)
     th = "".join(f"<th>{h}</th>" for h in head)
     body = "\n".join(f'<figure><img src="{n}"><figcaption>{html.escape(c)}</figcaption></figure>'
                      for n, c in figs)

@@ -25,6 +25,8 @@ from analysis.scoring import RunData, format_params, load_theory, score
 from model.calibrate import PAPER_LAMBDA, fit_rows
 from model.theories import SHIPPED
 from analysis import ladder
+from analysis.table1 import beverloo_ratio, camera_over_meter, paper_beverloo
+from analysis.table1 import front_over_gap as _front_over_gap
 
 ROOT = Path(__file__).resolve().parent.parent
 PAGE = ROOT / "docs" / "results.md"
@@ -327,55 +329,9 @@ def layer_table(fs) -> list[str]:
     return rows
 
 
-def paper_beverloo() -> dict:
-    """The paper's Table 1 discharges fitted as Q = C g^1/2 (b - k D)^3/2 (least squares),
-    and each paper run's camera discharge over the scale's, Q / (mdot / (c0 rho_s B)) with
-    the paper's c0 and rho_s (dem_cases.paper.SOLID_FRACTION, GLASS_DENSITY)."""
-    from scipy.optimize import curve_fit
-
-    from dem_cases.paper import GLASS_DENSITY, SOLID_FRACTION, table1
-    from model.scales import G
-    t = table1()
-    b = np.array([r["b_mm"] for r in t]) * 1e-3
-    D = np.array([r["D_mm"] for r in t]) * 1e-3
-    Q = np.array([r["Q_mm2_s"] for r in t]) * 1e-6
-    f = lambda X, C, k: C * np.sqrt(G) * np.clip(X[0] - k * X[1], 0, None) ** 1.5
-    (C, k), cov = curve_fit(f, (b, D), Q, p0=(0.3, 1.5))
-    cam = [r["Q_mm2_s"] * 1e-6 / (r["mdot_g_s"] * 1e-3 / (SOLID_FRACTION * GLASS_DENSITY * r["B_mm"] * 1e-3)) for r in t]
-    return {"C": float(C), "k": float(k), "C_se": float(np.sqrt(cov[0, 0])), "k_se": float(np.sqrt(cov[1, 1])),
-            "cov": cov, "f": f, "camera_over_scale": (float(np.min(cam)), float(np.max(cam)))}
-
-
-def beverloo_ratio(pb, Q, b, D) -> tuple[float, float]:
-    """Q over the paper's fitted law at (b, D), with the error the fit's covariance gives
-    the law there (Q^-1 d Q_fit/d(C, k) propagated; the metered Q's own error is far
-    smaller)."""
-    qb = float(pb["f"]((b, D), pb["C"], pb["k"]))
-    # d ln Q_fit / dC = 1/C, d ln Q_fit / dk = -1.5 D / (b - k D)
-    g = np.array([1.0 / pb["C"], -1.5 * D / (b - pb["k"] * D)])
-    rel = float(np.sqrt(g @ pb["cov"] @ g))
-    return Q / qb, Q / qb * rel
-
-
-def front_over_gap(case) -> tuple[float, float] | None:
-    """The camera's discharge (the front layer's vertical velocity, integrated across the
-    width) over the gap average's, on the run's fitted rows: mean and its standard error
-    over the rows."""
-    import h5py
-    h5 = ROOT / "reference" / case / "fields.h5"
-    fit = json.loads((ROOT / "reference" / case / "fit.json").read_text())
-    with h5py.File(h5, "r") as F:
-        if "deep/front/W" not in F:
-            return None
-        Z, X = F["deep/Z"][()], F["deep/Xhalf"][()]
-        rows = np.searchsorted(Z, fit["Z_data"])
-        n = len(X)
-        Wf, Wg = F["deep/front/W"][()][rows][:, :n], F["deep/W"][()][rows][:, :n]
-    ok = np.isfinite(Wf).all(axis=1) & np.isfinite(Wg).all(axis=1)
-    if ok.sum() < 2:
-        return None
-    r = np.trapezoid(Wf[ok], X, axis=1) / np.trapezoid(Wg[ok], X, axis=1)
-    return float(r.mean()), float(r.std(ddof=1) / np.sqrt(r.size))
+def front_over_gap(case):
+    """analysis.table1.front_over_gap of a committed reference case."""
+    return _front_over_gap(ROOT / "reference" / case)
 
 
 def table1_analogue(fs) -> list[str]:
@@ -394,7 +350,7 @@ def table1_analogue(fs) -> list[str]:
         cam = "-" if fg is None else f"{fg[0]:.3f} ± {fg[1]:.3f}"
         # the camera analogue of the paper's Q / (mdot / (c0 rho_s B)): the front layer's
         # velocity discharge over the metered one
-        cam_m = "-" if fg is None else f"{fg[0] * f['Q_velocities'] / f['Q_meter']:.3f}"
+        cam_m = "-" if fg is None else f"{camera_over_meter(fg, f):.3f}"
         qh = av.get("Qhat")
         im = av.get("I_max")
         rows.append(f"| {f['case']} | {f['B'] / f['D']:.0f} | {f['b'] / f['D']:.0f} | "

@@ -11,10 +11,19 @@ ROOT = Path(__file__).resolve().parents[1]
 CASES = sorted(p.parent for p in (ROOT / "reference").glob("*/fit.json"))
 
 
-@pytest.mark.skipif(not CASES, reason="no reference case committed")
-def test_reference_report_rebuilds_from_committed_outputs(tmp_path):
-    subprocess.run([sys.executable, "scripts/campaign.py", *map(str, CASES), "-o", str(tmp_path / "rep")],
+@pytest.fixture(scope="module")
+def campaign(tmp_path_factory):
+    """The reference campaign's report built once from the committed cases."""
+    if not CASES:
+        pytest.skip("no reference case committed")
+    out = tmp_path_factory.mktemp("campaign") / "rep"
+    subprocess.run([sys.executable, "scripts/campaign.py", *map(str, CASES), "-o", str(out)],
                    check=True, cwd=ROOT, capture_output=True)
+    return out
+
+
+def test_reference_report_rebuilds_from_committed_outputs(campaign):
+    tmp_path = campaign.parent
     s = json.loads((tmp_path / "rep" / "summary.json").read_text())
     # the campaign is of the draining runs; a recirculating one is named on the page and
     # compared with its draining peers in docs/results.md
@@ -29,6 +38,51 @@ def test_reference_report_rebuilds_from_committed_outputs(tmp_path):
     assert all(c.name in page for c in recirc + other)
     # the Table 1 analogue lists every committed run, those left out of the fits included
     assert [r["case"].split(" (")[0] for r in s["table"]] == [c.name for c in CASES]
+
+
+def test_campaign_table1_gives_the_results_pages_discharge_ratios(campaign):
+    """The campaign's Table 1 analogue against answers computed here by other means: the
+    paper's Beverloo fit must satisfy its own normal equations on table1.csv, each run's
+    Q meter / Beverloo must be Q_meter over that law written out by hand, camera / meter
+    must be camera / gap times the gap average's discharge over the meter, and the same
+    ratios must stand in docs/results.md (written by scripts/results_page.py)."""
+    import numpy as np
+
+    from dem_cases.paper import table1
+    s = json.loads((campaign / "summary.json").read_text())
+    pb = s["paper_beverloo"]
+    C, k = pb["C"], pb["k"]
+    t = table1()
+    b = np.array([r["b_mm"] for r in t]) * 1e-3
+    D = np.array([r["D_mm"] for r in t]) * 1e-3
+    Q = np.array([r["Q_mm2_s"] for r in t]) * 1e-6
+    g = 9.81
+    u = b - k * D
+    res = Q - C * np.sqrt(g) * u ** 1.5
+    # least squares: the residuals are orthogonal to dQ/dC and dQ/dk. Each product is
+    # compared with |res| |dQ| (the size it would have with no fit); 1e-5 of it is far
+    # below what any other (C, k) gives and above curve_fit's default convergence
+    dC, dk = np.sqrt(g) * u ** 1.5, -1.5 * C * np.sqrt(g) * D * u ** 0.5
+    for d in (dC, dk):
+        assert abs(res @ d) < 1e-5 * np.linalg.norm(res) * np.linalg.norm(d)
+    results = (ROOT / "docs" / "results.md").read_text()
+    for row, case in zip(s["table"], CASES):
+        fit = json.loads((case / "fit.json").read_text())
+        by_hand = fit["Q_meter"] / (C * np.sqrt(g) * (fit["b"] - k * fit["D"]) ** 1.5)
+        # the same arithmetic in another order: equal to rounding (1e-12)
+        assert row["Q_meter_over_beverloo"] == pytest.approx(by_hand, rel=1e-12)
+        assert row["Q_meter_over_beverloo_se"] > 0
+        if row["camera_over_gap"] is not None:
+            assert row["camera_over_meter"] == pytest.approx(
+                row["camera_over_gap"] * fit["Q_velocities"] / fit["Q_meter"], rel=1e-12)
+            # the front layer moves slower than the gap average (wall friction): at most
+            # 1, with 0.02 for the rows' noise; and its deficit stays within the paper's
+            # largest camera deficit (camera / scale down to 0.735 in table1.csv)
+            assert pb["camera_over_scale"][0] - 0.05 < row["camera_over_gap"] <= 1.02
+        # the results page prints the same ratio to two decimals in its Table 1 analogue
+        cell = f"{row['Q_meter_over_beverloo']:.2f} ± {row['Q_meter_over_beverloo_se']:.2f}"
+        assert any(x.startswith(f"| {case.name} |") and f"| {cell} |" in x for x in results.splitlines()), \
+            (case.name, cell)
 
 
 @pytest.mark.parametrize("case", CASES, ids=[c.name for c in CASES])
