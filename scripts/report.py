@@ -110,6 +110,49 @@ def fig_layer_momentum(fit, out):
     save_figure(fig, out)
 
 
+def fig_window_stationarity(fit, out):
+    """Each descent-window quantity of the stationarity test against the drawdown (in L):
+    the window values, the line through all of them (its slope and standard error in the
+    legend; solid when the slope is beyond the trend threshold), and, where the quantity
+    settles, the window it settles at (dotted) with the settled mean and its standard error
+    (band)."""
+    ws = fit["window_stationarity"]
+    dd = np.asarray(ws["drawdown_L"], float)
+    qs = ws["quantities"]
+    n = len(qs)
+    ncol = min(4, n)
+    nrow = -(-n // ncol)
+    fig, axes = plt.subplots(nrow, ncol, figsize=(2.8 * ncol, 2.5 * nrow), layout="constrained", squeeze=False)
+    scale = {"k_max": (1e6, " (10^-6 m^3/s^2)")}
+    for ax, (key, q) in zip(axes.flat, qs.items()):
+        f, unit = scale.get(key, (1.0, ""))
+        y = np.asarray(q["values"], float) * f
+        ok = np.isfinite(y)
+        ax.plot(dd, y, "o", ms=4, color="k")
+        t = q["trend"]
+        if np.isfinite(t["slope"]) and ok.sum() >= 2:
+            xm = dd[ok].mean()
+            xl = np.array([dd[ok].min(), dd[ok].max()])
+            ax.plot(xl, (t["mean"] + t["slope"] * (xl - xm)) * f, "-" if t["significant"] else "--",
+                    color="tab:red" if t["significant"] else "0.5", lw=1,
+                    label=f"slope {t['slope'] * f:+.3g} +- {t['slope_se'] * f:.2g} per L")
+        if q["settles_at_drawdown_L"] is not None:
+            x0 = q["settles_at_drawdown_L"]
+            ax.axvline(x0, color="tab:green", ls=":", lw=1.2, label=f"settles at {x0:.2f} L")
+            m, se = q["mean_settled"] * f, (q["mean_settled_se"] or 0.0) * f
+            ax.fill_between([x0, dd[-1]], m - se, m + se, color="tab:green", alpha=0.2)
+        ax.set_title(stationarity.WINDOW_QUANTITY_NAMES.get(key, key) + unit, fontsize=8)
+        ax.set_xlabel("drawdown (L)", fontsize=8)
+        ax.tick_params(labelsize=7)
+        ax.legend(fontsize=6, loc="best")
+    for ax in list(axes.flat)[n:]:
+        ax.set_visible(False)
+    vf = ws["verdict_from"]
+    fig.suptitle("Descent windows: " + ("no window from which every quantity has settled" if vf is None else
+                                        f"every quantity settled from window {vf} ({dd[vf]:.2f} L)"), fontsize=9)
+    save_figure(fig, out)
+
+
 def _momentum_rows(lm):
     if not lm:
         return []
@@ -458,6 +501,12 @@ CAPTIONS = {
                        "DEM |V - V0| (bottom), in the frame descending with the surface (paper figure 12).",
     "q_k.png": "Depth-integrated discharge q(x) and kinetic energy k(x) of the layer at successive "
                "windows, DEM dots and model lines (paper figure 13).",
+    "window_stationarity.png": "Each quantity of the layer's stationarity test (fit.json window_stationarity) "
+                               "against the drawdown in silo widths: the descent windows' values, the line "
+                               "through all of them (red and solid when its slope is beyond two standard "
+                               "errors, a trend), and where the quantity settles, the window it settles at "
+                               "with the settled mean and its standard error (green band). Verdicts use the "
+                               "windows from the last quantity's settling point only.",
     "depth_surface.png": "Layer depth h(x) and the free surface relative to the mean height H, "
                          "DEM dots and model lines.",
 }
@@ -691,6 +740,9 @@ def report(run_dir):
     if fit.get("layer_momentum"):
         fig_layer_momentum(fit, out / "layer_momentum.png")
         figs.append("layer_momentum.png")
+    if (fit.get("window_stationarity") or {}).get("quantities"):
+        fig_window_stationarity(fit, out / "window_stationarity.png")
+        figs.append("window_stationarity.png")
     summary = {k: v for k, v in fit.items() if not isinstance(v, list) and k != "layer_rheology"}
     if fit.get("layer_rheology"):
         summary["layer_rheology_by_I"] = fit["layer_rheology"]["by_I"]

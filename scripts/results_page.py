@@ -322,6 +322,28 @@ def layer_table(fs) -> list[str]:
                                 for x in per], ".2f") + " | "
                         + span([x["angle_model_deg"] - x["angle_dem_deg"] for x in per], "+.1f") + " | "
                         + span([x["k_max_model"] / x["k_max_dem"] for x in per], ".2f") + " |")
+    # the drawdown at which each quantity settles (analysis.stationarity.settles_from)
+    keys = list(stationarity.WINDOW_QUANTITY_NAMES)
+    settle = ["| run | drawdown reached (L) | " + " | ".join(stationarity.WINDOW_QUANTITY_NAMES[k] for k in keys) + " |",
+              "| --- | --- | " + " | ".join("---" for _ in keys) + " |"]
+    for f in fs:
+        ws = f.get("window_stationarity")
+        if not ws:
+            continue
+        qs = ws["quantities"]
+
+        def cell(k):
+            if k not in qs:
+                return "-"
+            x = qs[k]["settles_at_drawdown_L"]
+            return "does not settle" if x is None else f"{x:.2f}"
+        settle.append(f"| {f['case']} | {ws['drawdown_L'][0]:.2f}-{ws['drawdown_L'][-1]:.2f} | "
+                      + " | ".join(cell(k) for k in keys) + " |")
+    rows += ["", "The drawdown (in L, from the window's mean height) at which each quantity settles: the "
+             "first window from which the remaining ones (at least "
+             f"{stationarity.MIN_TAIL}) show no trend beyond {stationarity.TREND_SIGMAS:g} standard errors and "
+             "that window lies within the later ones' scatter (each run's `window_stationarity.png` draws it):",
+             "", *settle]
     if len(gaps) > 2:
         rows += ["", "The layer model (the calibrated rheology, no tuning) against the DEM, window by window "
                  "(the range over the windows; none is a verdict where the table above says the windows "
