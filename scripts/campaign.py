@@ -376,6 +376,17 @@ def campaign_verdicts(fits) -> list[str]:
     none = sum(w["verdict_from"] is None for w in ws)
     out.append(f"Layer: {none} of {len(ws)} runs with descent windows have no stationary window within the "
                "drawdown they reach, so no closure is called failed there.")
+    for f in fits:
+        w = f.get("window_stationarity")
+        if not w or w["verdict_from"] is None:
+            continue
+        lm, av = f.get("layer_momentum") or {}, f.get("avalanche") or {}
+        pm = av.get("prediction_matches")
+        out.append(f"{f['case']}: every layer quantity has settled from window {w['verdict_from']} "
+                   f"({w['drawdown_L'][w['verdict_from']]:.2f} L of drawdown; {w['verdict_windows']} windows): "
+                   f"the closure departing most is {lm.get('closure_verdict') or 'none'}; the no-tuning "
+                   "prediction " + ("matches" if pm else "does not match" if pm is not None else "is not tested")
+                   + " in those windows.")
     return out
 
 
