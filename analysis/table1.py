@@ -29,20 +29,27 @@ def _law(X, C, k):
     return C * np.sqrt(G) * np.clip(b - k * D, 0, None) ** 1.5
 
 
+def paper_camera_over_scale(r: dict) -> float:
+    """One Table 1 row's camera discharge Q over the scale's, mdot / (c0 rho_s B), with the
+    paper's c0 and rho_s (dem_cases.paper.SOLID_FRACTION, GLASS_DENSITY): the paper's
+    camera / meter."""
+    from dem_cases.paper import GLASS_DENSITY, SOLID_FRACTION
+    return r["Q_mm2_s"] * 1e-6 / (r["mdot_g_s"] * 1e-3 / (SOLID_FRACTION * GLASS_DENSITY * r["B_mm"] * 1e-3))
+
+
 def paper_beverloo() -> dict:
     """C, k with their standard errors and covariance, the law `f((b, D), C, k)` and the
     paper's camera-over-scale range (c0 and rho_s: dem_cases.paper.SOLID_FRACTION,
     GLASS_DENSITY)."""
     from scipy.optimize import curve_fit
 
-    from dem_cases.paper import GLASS_DENSITY, SOLID_FRACTION, table1
+    from dem_cases.paper import table1
     t = table1()
     b = np.array([r["b_mm"] for r in t]) * 1e-3
     D = np.array([r["D_mm"] for r in t]) * 1e-3
     Q = np.array([r["Q_mm2_s"] for r in t]) * 1e-6
     (C, k), cov = curve_fit(_law, (b, D), Q, p0=(0.3, 1.5))
-    cam = [r["Q_mm2_s"] * 1e-6 / (r["mdot_g_s"] * 1e-3 / (SOLID_FRACTION * GLASS_DENSITY * r["B_mm"] * 1e-3))
-           for r in t]
+    cam = [paper_camera_over_scale(r) for r in t]
     return {"C": float(C), "k": float(k), "C_se": float(np.sqrt(cov[0, 0])), "k_se": float(np.sqrt(cov[1, 1])),
             "cov": cov, "f": _law, "camera_over_scale": (float(np.min(cam)), float(np.max(cam)))}
 

@@ -36,9 +36,6 @@ from model import kinematic  # noqa: E402
 from model.calibrate import PAPER_LAMBDA  # noqa: E402
 from model.scales import G  # noqa: E402
 
-# Table 1 of the reference paper: run, B (mm), D (mm), b (mm), mdot (g/s), Q (mm^2/s), Q^, I_max
-PAPER_TABLE1 = [tuple(r.values()) for r in paper_table1()]
-
 
 # ------------------------------------------------------------------ verdicts
 def _fmt(v, se, scale=1.0, digits=3):
@@ -612,12 +609,11 @@ def main(argv=None):
         cell(r["K_mm"], ".3f"), cell(r["lambda"], ".3f"),
         cell(r["surface_angle_deg"], ".1f"))) + "</tr>" for r in rows)
     # the paper's rows: its camera discharge Q over the scale's mdot / (c0 rho_s B) is its
-    # "camera / meter" (c0 = dem_cases.paper.SOLID_FRACTION)
-    from dem_cases.paper import GLASS_DENSITY, SOLID_FRACTION
+    # "camera / meter"
     ptrs = "\n".join("<tr>" + "".join(f"<td>{x}</td>" for x in (
-        f"paper {r[0]}", r[1], r[2], r[3], r[4], r[5], "-", r[6], r[7], "-", "-",
-        f"{r[5] * 1e-6 / (r[4] * 1e-3 / (SOLID_FRACTION * GLASS_DENSITY * r[1] * 1e-3)):.3f}",
-        "-", "-", "-")) + "</tr>" for r in PAPER_TABLE1)
+        f"paper {r['run']}", r["B_mm"], r["D_mm"], r["b_mm"], r["mdot_g_s"], r["Q_mm2_s"], "-", r["Qhat"],
+        r["I_max"], "-", "-", f"{table1.paper_camera_over_scale(r):.3f}", "-", "-", "-")) + "</tr>"
+        for r in paper_table1())
     th = "".join(f"<th>{h}</th>" for h in head)
     body = "\n".join(f'<figure><img src="{n}"><figcaption>{html.escape(c)}</figcaption></figure>'
                      for n, c in figs)
