@@ -309,7 +309,18 @@ class SiloCoarseGraining:
         self.blocks = [Accumulator(self.deep_grid, kern, wid, extras=ex) for _ in range(self.n_blocks)]
         self.front = Accumulator(self.deep_grid, kern, wid)
         self.edges = np.linspace(self.t[i0], self.t[i1] + 1e-12, self.n_windows + 1)
-        self.wins = [Accumulator(self.win_grid, kern, wid, extras=ex) for _ in range(self.n_windows)]
+        # each descent window is summed in blocks of consecutive frames (the window is their
+        # sum), so that its profiles carry a block standard error (WINDOW_BLOCKS blocks of
+        # >= 3 frames; one block, no error, when the window is shorter)
+        js = np.arange(i0, i1 + 1)
+        wof = np.minimum(np.searchsorted(self.edges, self.t[js], side="right") - 1, self.n_windows - 1)
+        self.win_block_of, nbs = {}, []
+        for w in range(self.n_windows):
+            jw = js[wof == w]
+            nb = int(np.clip(len(jw) // 3, 1, WINDOW_BLOCKS))
+            nbs.append(nb)
+            self.win_block_of.update({int(j): (w, pos * nb // len(jw)) for pos, j in enumerate(jw)})
+        self.wins = [[Accumulator(self.win_grid, kern, wid, extras=ex) for _ in range(nb)] for nb in nbs]
         self.win_frames = [[] for _ in range(self.n_windows)]
         self.zc = np.repeat(self.deep_grid.z[:, None], self.deep_grid.shape[1], axis=1).ravel()
         self.nsteady = 0
@@ -395,8 +406,8 @@ class SiloCoarseGraining:
         if fr.has("y"):
             fm = fr["y"][ins] < self.D
             self.front.add(x[fm], z[fm], u[fm], w[fm], vol[fm], mask)
-        wi = min(int(np.searchsorted(self.edges, self.t[j], side="right") - 1), self.n_windows - 1)
-        self.wins[wi].add(x, z - self.H[j], u, w, vol, extra=ex)
+        wi, bi = self.win_block_of[j]
+        self.wins[wi][bi].add(x, z - self.H[j], u, w, vol, extra=ex)
         self.win_frames[wi].append(j)
         zr = z - self.H[j]
         self._window_volume += float(vol[(zr >= self.win_grid.z_edges[0]) & (zr < self.win_grid.z_edges[-1])].sum())
@@ -467,7 +478,7 @@ class SiloCoarseGraining:
     def _mass_check(self) -> float:
         """Solid volume of the descent windows over the grains' volume in them: 1 for the
         bins; the Gaussian loses only the part of grains near the windows' open ends."""
-        got = sum(acc.total_volume() for acc in self.wins)
+        got = sum(acc.total_volume() for blocks in self.wins for acc in blocks)
         return float(got / self._window_volume) if self._window_volume > 0 else float("nan")
 
     def _metered_discharge(self):
@@ -488,10 +499,22 @@ class SiloCoarseGraining:
         c0, L, D = self.c0, self.L, self.D
         Z = self.deep_grid.z
         surf = []
-        for wi, acc in enumerate(self.wins):
+        # the deep flow V0 with each deep block left out in turn (its jackknife), for the
+        # part of the profiles' errors that V0 carries: V0 is common to a window's blocks
+        nbk = len(self.blocks)
+        jack = ([Accumulator.merged([b for i, b in enumerate(self.blocks) if i != k]).fields(min_count=3)
+                 for k in range(nbk)] if nbk >= 3 and self.side else [])
+
+        def deep_on_window(G, Hw):
+            # the silo-frame field at Z' + H on the window grid; cells above the deep
+            # grid's top row or without data filled (U0 = 0, W0 = the descent rate)
+            iz = np.clip(np.searchsorted(Z, self.win_grid.z + Hw) - 1, 0, len(Z) - 1)
+            U0, W0 = G["U"][iz], G["W"][iz]
+            return np.where(np.isfinite(U0), U0, 0.0), np.where(np.isfinite(W0), W0, self.hdot)
+        for wi, blocks in enumerate(self.wins):
             if not self.win_frames[wi]:
                 continue
-            Fw = acc.fields(min_count=3)
+            Fw = Accumulator.merged(blocks).fields(min_count=3)
             if self.stresses:
                 Fw.update(stress_fields(Fw, self.p["grains"]["density"], self.B))
             Hw = float(np.mean(self.H[self.win_frames[wi]]))
@@ -501,27 +524,73 @@ class SiloCoarseGraining:
             # deep grid's top row or without data are filled and counted
             zabs = self.win_grid.z + Hw
             iz = np.clip(np.searchsorted(Z, zabs) - 1, 0, len(Z) - 1)
-            U0w, W0w = F["U"][iz], F["W"][iz]
-            filled = int((~np.isfinite(W0w)).sum())
-            U0w = np.where(np.isfinite(U0w), U0w, 0.0)
-            W0w = np.where(np.isfinite(W0w), W0w, self.hdot)
+            filled = int((~np.isfinite(F["W"][iz])).sum())
+            U0w, W0w = deep_on_window(F, Hw)
             above = float(np.clip(zabs.max() - Z[-1], 0, None))
             prof = None
+            Zs_se = None
             if self.side and np.isfinite(alpha):
-                prof = fl.layer_profiles(self.win_grid.x, self.win_grid.z, Fw["phi"], Fw["U"], Fw["W"],
-                                         U0w, W0w, alpha, -L / 2, 0.0, c0, fl.SURFACE_PHI_SHARE * c0, hdot=self.hdot)
+                def profiles(G, U0=U0w, W0=W0w):
+                    return fl.layer_profiles(self.win_grid.x, self.win_grid.z, G["phi"], G["U"], G["W"], U0, W0,
+                                             alpha, -L / 2, 0.0, c0, fl.SURFACE_PHI_SHARE * c0, hdot=self.hdot)
+                prof = profiles(Fw)
+                if len(blocks) >= 3:
+                    # the window's own frames: each block's profiles in the window's tilted
+                    # frame (its alpha), and their scatter, the standard error of a mean of
+                    # blocks; V0's part: the jackknife over the deep blocks. The two come from
+                    # different frames (V0 at a height from the frames that buried it) and
+                    # add in quadrature
+                    Fb = [b.fields(min_count=3) for b in blocks]
+                    pb = [profiles(G) for G in Fb]
+                    pj = [profiles(Fw, *deep_on_window(G, Hw)) for G in jack]
+                    for k2 in ("h", "q", "k", "q_flux", "zsurf"):
+                        se = block_se([p[k2] for p in pb])
+                        if pj:
+                            se = np.hypot(se, jackknife_se([p[k2] for p in pj]))
+                        prof[k2 + "_se"] = se
+                    Zs_se = block_se([fl.free_surface(self.win_grid.z, G["phi"], fl.SURFACE_PHI_SHARE * c0)
+                                      for G in Fb])
             elif self.side:
                 self.notes.append(f"window {wi}: surface angle not measurable (too few surface "
                                   "columns); no layer profiles")
             surf.append({"window": wi, "t0": float(self.edges[wi]), "t1": float(self.edges[wi + 1]),
                          "H": Hw, "alpha": alpha, "fields": Fw, "Zs": Zs,
                          "dspeed": np.hypot(Fw["U"] - U0w, Fw["W"] - W0w), "prof": prof,
-                         "nframes": len(self.win_frames[wi]), "deep_cells_filled": filled,
+                         "nframes": len(self.win_frames[wi]), "blocks": len(blocks), "Zs_se": Zs_se,
+                         "deep_cells_filled": filled,
                          "deep_extrapolated_by": above})
         return surf
 
 
 N_BLOCKS = 12
+WINDOW_BLOCKS = 4              # blocks of consecutive frames per descent window (profile errors)
+
+
+def jackknife_se(values) -> np.ndarray:
+    """The delete-one jackknife standard error, point by point, of an estimate whose n
+    leave-one-block-out values are ``values``: sqrt((n - 1) / n sum (v_i - mean)^2)
+    (Efron & Tibshirani, An Introduction to the Bootstrap, 1993, eq. 11.5), over the
+    finite values (NaN where fewer than two are)."""
+    a = np.asarray(values, float)
+    ok = np.isfinite(a)
+    n = ok.sum(axis=0)
+    mean = np.where(ok, a, 0.0).sum(axis=0) / np.maximum(n, 1)
+    ss = (np.where(ok, a - mean, 0.0) ** 2).sum(axis=0)
+    return np.where(n >= 2, np.sqrt((n - 1) / np.maximum(n, 1) * ss), np.nan)
+
+
+def block_se(values) -> np.ndarray:
+    """The standard error of the mean of blocks, point by point: the blocks' sample
+    standard deviation over sqrt(blocks), from the finite values (NaN where fewer than two
+    blocks have one)."""
+    a = np.asarray(values, float)
+    ok = np.isfinite(a)
+    n = ok.sum(axis=0)
+    z = np.where(ok, a, 0.0)
+    mean = z.sum(axis=0) / np.maximum(n, 1)
+    ss = (np.where(ok, a - mean, 0.0) ** 2).sum(axis=0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(n >= 2, np.sqrt(ss / np.maximum(n - 1, 1) / np.maximum(n, 1)), np.nan)
 STAT_SMOOTH = 7                # frames in the running median of the surface angle
 STAT_MIN_TAIL_FRACTION = 0.4   # the stationary window keeps at least this share of the frames
 N_BOOTSTRAP = 300

@@ -27,7 +27,11 @@ UNITS = {"Q_row_se": "m^2/s", "W_se": "m/s", "J_se": "m^2/s", "jmax_over_Q_se": 
          "count": "grains (summed over frames)", "frames": "frames", "J": "m^2/s",
          "Jmax": "m^2/s", "Xmax": "m", "psi": "m^2/s", "Xhalf": "m", "t": "s", "H": "m",
          "natoms": "grains", "step": "steps", "x": "m", "h": "m", "q": "m^2/s", "k": "m^3/s^2",
-         "zsurf": "m", "q_flux": "m^2/s", "alpha": "rad", "Zs": "m", "dspeed": "m/s", "Zrel": "m"}
+         "zsurf": "m", "q_flux": "m^2/s", "alpha": "rad", "Zs": "m", "dspeed": "m/s", "Zrel": "m",
+         "h_se": "m", "q_se": "m^2/s", "k_se": "m^3/s^2", "q_flux_se": "m^2/s", "zsurf_se": "m", "Zs_se": "m"}
+
+# the standard errors of a descent window's profiles (a mean of blocks of its frames)
+WINDOW_PROFILE_ERRORS = ("h_se", "q_se", "k_se", "q_flux_se", "zsurf_se")
 
 # the stress and wall-traction fields (analysis.coarse_grain.stress_fields)
 STRESS_FIELDS = ("sigma_xx", "sigma_yy", "sigma_zz", "sigma_xz", "pressure", "sigma_k_xz",
@@ -39,7 +43,9 @@ LONG_NAMES = {"X": "horizontal position, silo frame (orifice wall at 0)",
               "Zrel": "height relative to the mean surface, Z - H(t)",
               "x": "downslope position along the tilted line",
               "W_se": "standard error of W (block bootstrap over the steady frames)",
-              "J_se": "standard error of the current J (block bootstrap over the steady frames)"}
+              "J_se": "standard error of the current J (block bootstrap over the steady frames)",
+              **{k: f"standard error of {k[:-3]} (blocks of the window's frames)"
+                 for k in ("h_se", "q_se", "k_se", "q_flux_se", "zsurf_se", "Zs_se")}}
 HALF_WIDTH = ("J", "J_se", "psi", "J_velocity", "psi_velocity")
 
 
@@ -112,17 +118,21 @@ def write_h5(res, out):
         gs = f.create_group("surface")
         for s in res["surface"]:
             gw = gs.create_group(f"window_{s['window']:02d}")
-            for a in ("t0", "t1", "H", "alpha", "nframes", "deep_cells_filled", "deep_extrapolated_by"):
-                gw.attrs[a] = s[a]
+            for a in ("t0", "t1", "H", "alpha", "nframes", "deep_cells_filled", "deep_extrapolated_by", "blocks"):
+                if a in s:
+                    gw.attrs[a] = s[a]
             put(gw, "H", s["H"])
             for k2 in ("phi", "U", "W", "speed", "count") + STRESS_FIELDS:
                 if k2 in s["fields"]:
                     put(gw, k2, s["fields"][k2])
             put(gw, "Zs", s["Zs"])
+            if s.get("Zs_se") is not None:
+                put(gw, "Zs_se", s["Zs_se"])
             put(gw, "dspeed", s["dspeed"])
             if s["prof"] is not None:
-                for k2 in ("x", "h", "q", "k", "zsurf", "q_flux"):
-                    put(gw, k2, s["prof"][k2])
+                for k2 in ("x", "h", "q", "k", "zsurf", "q_flux") + WINDOW_PROFILE_ERRORS:
+                    if k2 in s["prof"]:
+                        put(gw, k2, s["prof"][k2])
                 gw.attrs["peak_speed"] = s["prof"]["peak_speed"]
         put(gs, "X", res["surface_grid"]["X"])
         put(gs, "Zrel", res["surface_grid"]["Zrel"])
@@ -174,7 +184,7 @@ def attach_dimension_scales(f):
                 continue
             if ds.ndim == 2:
                 attach(ds, SZ, SX)
-            elif name == "Zs":
+            elif name in ("Zs", "Zs_se"):
                 attach(ds, SX)
             elif x is not None and ds.shape == x.shape:
                 attach(ds, x)

@@ -411,15 +411,25 @@ def _solvable(m, H, L):
     return m is not None and H > avalanche.lowest_height(L, m.alpha)
 
 
+def _dots(ax, x, y, se, scale, color, marker="o", **kw):
+    """DEM points, with one standard error (fields.h5 <name>_se: blocks of the window's
+    frames) where the file holds it."""
+    if se is None:
+        ax.plot(x, y, marker, color=color, ms=3, ls="none", **kw)
+    else:
+        ax.errorbar(x, y, yerr=np.asarray(se) * scale, fmt=marker, color=color, ms=3, elinewidth=0.6,
+                    capsize=0, **kw)
+
+
 def fig_qk(F, fit, av, out):
     wins, m, colors = _layer_setup(F, fit, av)
     fig, axes = plt.subplots(1, 2, figsize=(8.5, 3.5))
     for c, w in zip(colors, wins):
         H = float(w["attrs"]["H"])
-        axes[0].plot(w["x"] * 1e3, w["q"] * 1e6, "o", color=c, ms=3)
+        _dots(axes[0], w["x"] * 1e3, w["q"] * 1e6, w.get("q_se"), 1e6, c)
         if "q_flux" in w:   # the total flux over the layer, no V0 subtracted
-            axes[0].plot(w["x"] * 1e3, w["q_flux"] * 1e6, "^", mfc="none", color=c, ms=3)
-        axes[1].plot(w["x"] * 1e3, w["k"] * 1e6, "o", color=c, ms=3)
+            _dots(axes[0], w["x"] * 1e3, w["q_flux"] * 1e6, w.get("q_flux_se"), 1e6, c, "^", mfc="none")
+        _dots(axes[1], w["x"] * 1e3, w["k"] * 1e6, w.get("k_se"), 1e6, c)
         if _solvable(m, H, fit["L"]):
             d = m.dimensional(m.solve(H))
             axes[0].plot(d["x"] * 1e3, d["q"] * 1e6, "-", color=c, label=f"H = {H * 1e3:.0f} mm")
@@ -440,8 +450,8 @@ def fig_depth(F, fit, av, out):
     Xg = F["surface"]["X"]
     for c, w in zip(colors, wins):
         H = float(w["attrs"]["H"])
-        axes[0].plot(w["x"] * 1e3, w["h"] * 1e3, "o", color=c, ms=3)
-        axes[1].plot(Xg * 1e3, w["Zs"] * 1e3, "o", color=c, ms=3)
+        _dots(axes[0], w["x"] * 1e3, w["h"] * 1e3, w.get("h_se"), 1e3, c)
+        _dots(axes[1], Xg * 1e3, w["Zs"] * 1e3, w.get("Zs_se"), 1e3, c)
         if _solvable(m, H, fit["L"]):
             d = m.dimensional(m.solve(H))
             axes[0].plot(d["x"] * 1e3, d["h"] * 1e3, "-", color=c, label=f"H = {H * 1e3:.0f} mm")
@@ -500,7 +510,8 @@ CAPTIONS = {
     "layer_speed.png": "Speed of the avalanching layer with the deep flow subtracted, model u (top) and "
                        "DEM |V - V0| (bottom), in the frame descending with the surface (paper figure 12).",
     "q_k.png": "Depth-integrated discharge q(x) and kinetic energy k(x) of the layer at successive "
-               "windows, DEM dots and model lines (paper figure 13).",
+               "windows, DEM dots and model lines (paper figure 13); error bars, where fields.h5 holds "
+               "them, are one standard error from blocks of each window's frames.",
     "window_stationarity.png": "Each quantity of the layer's stationarity test (fit.json window_stationarity) "
                                "against the drawdown in silo widths: the descent windows' values, the line "
                                "through all of them (red and solid when its slope is beyond two standard "
@@ -508,7 +519,8 @@ CAPTIONS = {
                                "with the settled mean and its standard error (green band). Verdicts use the "
                                "windows from the last quantity's settling point only.",
     "depth_surface.png": "Layer depth h(x) and the free surface relative to the mean height H, "
-                         "DEM dots and model lines.",
+                         "DEM dots and model lines; error bars, where fields.h5 holds them, are one "
+                         "standard error from blocks of each window's frames.",
 }
 
 

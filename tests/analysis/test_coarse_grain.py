@@ -482,3 +482,52 @@ def test_kinetic_energy_of_two_velocity_populations(rng, kernel):
 def test_a_range_of_one_cell_is_one_cell():
     g = Grid.regular(0.0, 1e-3, 0.0, 1.2e-3, 1e-3, 1e-3, 0.005)
     assert len(g.x_edges) == 2 and len(g.z_edges) == 2
+
+
+def test_block_standard_error_is_that_of_a_mean_of_blocks():
+    # column 0: four blocks, s.e. = sample s.d. / sqrt(4) (closed form: the values 1, 2, 3, 6
+    # have mean 3, squared deviations 4 + 1 + 0 + 9 = 14, s.d. sqrt(14/3)); column 1: one
+    # NaN leaves three blocks; column 2: a single finite block has no error
+    v = np.array([[1.0, 1.0, np.nan], [2.0, np.nan, 5.0], [3.0, 4.0, np.nan], [6.0, 7.0, np.nan]])
+    se = cg.block_se(v)
+    assert se[0] == pytest.approx(np.sqrt(14 / 3) / 2, rel=1e-12)
+    assert se[1] == pytest.approx(np.std([1.0, 4.0, 7.0], ddof=1) / np.sqrt(3), rel=1e-12)
+    assert np.isnan(se[2])
+
+
+def test_window_profile_errors_cover_the_scatter_between_realisations(tmp_path):
+    """Two independent realisations of one tilted, noisy synthetic drain: the difference of
+    their descent-window profiles (h, q, k, q_flux) and surface shapes, over the combined
+    standard errors, is a standard normal variable if the errors are right, with median
+    |z| = 0.67. Errors twice too large would give 0.34, twice too small 1.35: the bounds
+    0.3-1.5 hold the errors to about a factor two, which is what errors estimated from four
+    blocks (three degrees of freedom) can promise. The surface is compared as a shape
+    (its mean over the columns removed): its level moves with the packing fraction c0
+    measured on the first frame, common to every block and not in Zs_se (docs/hdf5.md)."""
+    res = []
+    for seed in (1, 2):
+        d = tmp_path / f"r{seed}"
+        d.mkdir()
+        frames = make_frames(np.random.default_rng(seed), n_frames=40, tilt=np.full(40, 20.0), noise=0.3)
+        for s, fr in frames:
+            write_binary(d / f"dump.{s}.bin", [(s, fr)])
+        res.append(cg.coarse_grain(case_info(), str(d / "dump.*.bin"), d / "f.h5", quiet=True,
+                                   deep_margin=0.01, n_windows=2))
+    z = []
+    for a, b in zip(res[0]["surface"], res[1]["surface"]):
+        assert a["blocks"] == b["blocks"] >= 3
+        pairs = [(a["Zs"] - np.nanmean(a["Zs"]), b["Zs"] - np.nanmean(b["Zs"]), a["Zs_se"], b["Zs_se"])]
+        pairs += [(a["prof"][k], b["prof"][k], a["prof"][k + "_se"], b["prof"][k + "_se"])
+                  for k in ("h", "q", "k", "q_flux")]
+        for va, vb, sa, sb in pairs:
+            se = np.hypot(sa, sb)
+            ok = np.isfinite(va) & np.isfinite(vb) & np.isfinite(se) & (se > 0)
+            assert ok.sum() >= 10
+            z.append(np.abs(va - vb)[ok] / se[ok])
+    med = float(np.median(np.concatenate(z)))
+    assert 0.3 < med < 1.5, med
+    with h5py.File(tmp_path / "r1" / "f.h5") as f:
+        w = f["surface/window_00"]
+        assert w.attrs["blocks"] >= 3
+        for k, unit in (("h_se", "m"), ("q_se", "m^2/s"), ("k_se", "m^3/s^2"), ("Zs_se", "m")):
+            assert w[k].attrs["units"] == unit
