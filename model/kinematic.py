@@ -260,3 +260,30 @@ class DeepFlow:
         Zh = check_positive("Z", Z) * self.K / self.L ** 2
         j, x = max_current(Zh, self.tol)
         return np.asarray(j) * self.Q, np.asarray(x) * self.L
+
+
+def surface_tilt(L: float, K: float, Q: float, H0: float, H, margin: float = 0.0, z0: float = 0.0,
+                 n: int = 400) -> np.ndarray:
+    """tan(alpha) of a free surface that starts flat at height H0 and descends with the
+    deep flow alone (no avalanche), when the mean surface has reached each height in ``H``:
+    every point of the surface moves down with W(X, H(t)) at the mean height, so the
+    surface's least-squares slope over X in [-L + margin, -margin] is the time integral of
+    the slope of W(X, H), with dt = dH / |Hdot| and |Hdot| = Q / L (side geometry). With
+    ``z0`` the flow is the virtual-origin one, W(X, H - z0). The tilt a flat fill gains
+    before it first reaches the angle of repose: the kinematic model's own transient of
+    the surface."""
+    for name, v in (("L", L), ("K", K), ("Q", Q), ("H0", H0)):
+        check_positive(name, v)
+    if not 0.0 <= margin < 0.5 * L:
+        raise ValueError(f"margin = {margin!r} m: allowed range is [0, L/2) = [0, {0.5 * L}) m")
+    H = np.atleast_1d(np.asarray(H, float))
+    lo = float(np.min(H))
+    if lo - z0 <= 0 or np.max(H) > H0:
+        raise ValueError(f"H = {lo!r}-{float(np.max(H))!r} m: allowed range is ({z0}, H0 = {H0}] m")
+    flow = DeepFlow(L, K, Q)
+    X = np.linspace(-L + margin, -margin, 81)
+    Hs = np.linspace(H0, lo, n)
+    slope_W = np.array([np.polyfit(X, flow.W(X, np.full_like(X, h - z0)), 1)[0] for h in Hs])
+    # dZs/dX accumulates d W / dX dt, dt = -dH L / Q (the surface falls)
+    tilt = np.concatenate([[0.0], np.cumsum(0.5 * (slope_W[1:] + slope_W[:-1]) * -np.diff(Hs))]) * L / Q
+    return np.interp(H, Hs[::-1], np.abs(tilt)[::-1])

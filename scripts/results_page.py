@@ -351,6 +351,65 @@ def layer_table(fs) -> list[str]:
     return rows
 
 
+LONG_DRAWDOWN_L = 3.0   # a run whose windows span this many L of drawdown gets its own table
+
+
+def long_drawdown(fs) -> list[str]:
+    """For each run whose descent windows span LONG_DRAWDOWN_L or more: window by window, the
+    surface angle the DEM measures, the one the layer model predicts (the calibrated
+    rheology, no tuning), and the tilt a flat fill would have gained by then descending with
+    the kinematic deep flow alone (model.kinematic.surface_tilt, from the fill height, with
+    the run's K through the origin and with its virtual origin)."""
+    from model.kinematic import surface_tilt
+    out = []
+    for f in fs:
+        ws = f.get("window_stationarity") or {}
+        dd = ws.get("drawdown_L") or []
+        per = (f.get("avalanche") or {}).get("per_window") or []
+        if not dd or dd[-1] - dd[0] < LONG_DRAWDOWN_L or len(per) != len(dd):
+            continue
+        H0 = f["fill"]["fill_height"]
+        H = np.array([w["H"] for w in per])
+        margin = 2 * f["D"]   # the surface angle's own fit stays two D from the walls
+        t_o = np.degrees(np.arctan(surface_tilt(f["L"], f["K"], f["Q"], H0, H, margin)))
+        t_v = np.degrees(np.arctan(surface_tilt(f["L"], f["K_virtual_origin"], f["Q"], H0, H, margin, z0=f["Z0"])))
+        q = ws["quantities"]
+        out += [f"`{f['case']}`: {len(dd)} descent windows from {dd[0]:.2f} to {dd[-1]:.2f} L of drawdown "
+                f"(H = {H[0] * 1e3:.0f} to {H[-1] * 1e3:.0f} mm, H B / L² = {H[0] * f['B'] / f['L'] ** 2:.2f} to "
+                f"{H[-1] * f['B'] / f['L'] ** 2:.2f}). The surface angle trends by "
+                f"{pm(q['surface_angle_deg']['trend']['slope'], q['surface_angle_deg']['trend']['slope_se'], f='.1f')} "
+                "deg per L; "
+                + ("no window is one from which every quantity has settled, so no closure is called failed "
+                   "and no prediction matched; never settling: "
+                   + stationarity.quantity_names(ws["never_settle"]) + "."
+                   if ws["verdict_from"] is None else
+                   f"every quantity has settled from window {ws['verdict_from']}."), "",
+                "| window | H (mm) | drawdown (L) | surface angle, DEM (deg) | layer model (deg) | "
+                "flat fill tilted by the deep flow alone, K origin (deg) | the same, virtual origin (deg) |",
+                "| --- | --- | --- | --- | --- | --- | --- |"]
+        for i, (w, x) in enumerate(zip(per, dd)):
+            out.append(f"| {i} | {w['H'] * 1e3:.0f} | {x:.2f} | {w['angle_dem_deg']:.1f} | {w['angle_model_deg']:.1f} | "
+                       f"{t_o[i]:.1f} | {t_v[i]:.1f} |")
+        dem = np.array([w["angle_dem_deg"] for w in per])
+        model = np.array([w["angle_model_deg"] for w in per])
+        settled = q["surface_angle_deg"]["settles_at_window"] is not None
+        faster = int(np.sum((t_o > dem) & (t_v > dem)))
+        out += ["", f"The layer model puts the surface at {model.min():.1f}-{model.max():.1f} deg in every window; "
+                f"the DEM surface goes from {dem[0]:.1f} to {dem[-1]:.1f} deg, and its angle "
+                + ("has settled" if settled else "is still rising in the last window") + ". "
+                f"In {faster} of {len(dem)} windows the kinematic deep flow with either fitted K would have tilted "
+                "a flat fill further than the DEM surface is tilted (the last two columns: to first order, every "
+                "point of the surface descending with W at the mean height, and no avalanche below the angle "
+                "of repose)"
+                + (": near the free surface the DEM descends more evenly than the kinematic model with the K of "
+                   "the deep rows, as if K went on growing with height up to the surface ('K against height'). "
+                   "The layer is not stationary in these windows because the surface has not reached its "
+                   "avalanching state within this drawdown, not because a closure drifts at a fixed state."
+                   if faster == len(dem) and not settled else "."), ""]
+    return out or ["No committed run has descent windows spanning "
+                   f"{LONG_DRAWDOWN_L:g} L of drawdown or more.", ""]
+
+
 def front_over_gap(case):
     """analysis.table1.front_over_gap of a committed reference case."""
     return _front_over_gap(ROOT / "reference" / case)
@@ -812,6 +871,7 @@ def page() -> str:
              "drawdown (`analysis.stationarity`); the verdicts use the windows from which all of them "
              "have settled, and none when some never settles within the drawdown reached.", "",
              *layer_table(fs), "",
+             "### The layer after a long drawdown", "", *long_drawdown(fs),
              "## Table 1 side by side", "", *table1_analogue(fs), "",
              "## A material matched to the paper's glass beads", "", *matched_material(), *material_search(),
              "### The reference in the matched material", "", *material_pairs(fs),

@@ -202,3 +202,31 @@ def test_dimensional_max_current_is_the_maximum_of_the_dimensional_current():
         jm, xm = flow.max_current(Z)
         assert float(jm) == pytest.approx(J.max(), rel=1e-6)
         assert abs(float(xm) - X[np.argmax(J)]) <= 1.5 * L / 4000
+
+
+def test_surface_tilt_of_one_mode_is_its_closed_form():
+    """A flat surface descending with the deep flow: where the first cosine mode of
+    W = -(Q/L) [1 + 2 sum cos(n pi X/L) exp(-n^2 pi^2 K Z / L^2)] dominates (a H >= 3,
+    a = pi^2 K / L^2: the second mode is exp(-3 a H) <= 1e-4 of it), integrating
+    dZs/dt = W(X, H(t)) with dH/dt = -Q/L gives Zs = -(2 L^2 / (pi^2 K)) cos(pi X/L)
+    (e^{-a H} - e^{-a H0}) + const. The least-squares slope of cos(pi X/L) over [-L, 0] is
+    24 / (pi^2 L) (its covariance with X/L, 2/pi^2, over the variance 1/12), so
+    tan(alpha) = 48 L / (pi^4 K) (e^{-a H} - e^{-a H0}); the function fits the line to 81
+    equally spaced points, whose slope of the cosine is 0.66 % below the continuous one,
+    so that slope is taken on those points. The trapezoid rule then leaves < 1e-3."""
+    from model.kinematic import surface_tilt
+    L, K, Q = 0.03, 2e-3, 7e-4
+    a = np.pi ** 2 * K / L ** 2
+    H0 = 0.25
+    H = np.array([0.20, 0.16, 3.0 / a])
+    X = np.linspace(-L, 0.0, 81)
+    cos_slope = abs(np.polyfit(X, np.cos(np.pi * X / L), 1)[0])
+    assert cos_slope == pytest.approx(24 / (np.pi ** 2 * L), rel=0.01)
+    closed = 2 * L ** 2 / (np.pi ** 2 * K) * cos_slope * (np.exp(-a * H) - np.exp(-a * H0))
+    assert surface_tilt(L, K, Q, H0, H, n=2000) == pytest.approx(closed, rel=1e-3)
+    # the tilt does not depend on the discharge (time and velocity scale together), and
+    # a flat start has none
+    assert surface_tilt(L, K, 2 * Q, H0, H, n=2000) == pytest.approx(closed, rel=1e-3)
+    assert surface_tilt(L, K, Q, H0, [H0])[0] == 0.0
+    with pytest.raises(ValueError, match="margin"):
+        surface_tilt(L, K, Q, H0, H, margin=L)
