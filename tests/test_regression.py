@@ -16,10 +16,16 @@ CASES = ["ref-l30-b5", "ref-l60-b8"]
 NOT_RESULTS = {"fit_harness_version", "run", "fill"}
 
 
+# a quantity that is a cancellation (a difference the offset explains exactly) is zero to
+# rounding: 4e-19 in one numpy build, 0.0 in another. Numbers this far below the smallest
+# quantity fit.json holds (k ~ 1e-9 m^3/s^2, SI units throughout) are equal
+ABS = 1e-17
+
+
 def differences(a, b, path="", rel=1e-8):
     """Every place where two JSON values differ: numbers beyond ``rel`` (the refit runs the
     same arithmetic; 1e-8 leaves room for the order of floating-point sums in another
-    numpy build), anything else when not equal."""
+    numpy build) and beyond ABS, anything else when not equal."""
     if isinstance(a, dict) and isinstance(b, dict):
         out = [f"{path}/{k}: only in one" for k in set(a) ^ set(b)]
         for k in set(a) & set(b):
@@ -33,13 +39,16 @@ def differences(a, b, path="", rel=1e-8):
     if isinstance(a, (int, float)) and isinstance(b, (int, float)) and not isinstance(a, bool):
         if math.isnan(a) and math.isnan(b):
             return []
-        return [] if a == b or abs(a - b) <= rel * max(abs(a), abs(b)) else [f"{path}: {a!r} != {b!r}"]
+        return [] if a == b or abs(a - b) <= max(rel * max(abs(a), abs(b)), ABS) else [f"{path}: {a!r} != {b!r}"]
     return [] if a == b else [f"{path}: {a!r} != {b!r}"]
 
 
 def test_the_comparison_sees_a_change():
     assert differences({"a": [1.0, {"b": 2.0}]}, {"a": [1.0, {"b": 2.0 * (1 + 1e-7)}]})
     assert not differences({"a": 1.0, "run": 1}, {"a": 1.0 * (1 + 1e-12), "run": 2})
+    # a cancellation's rounding is no change; the smallest real quantity's change still is
+    assert not differences({"d": 4.3e-19}, {"d": 0.0})
+    assert differences({"k": 2e-9}, {"k": 2e-9 * (1 + 1e-7)})
 
 
 @pytest.mark.parametrize("case", CASES)
