@@ -564,36 +564,36 @@ class SiloCoarseGraining:
 
 N_BLOCKS = 12
 WINDOW_BLOCKS = 4              # blocks of consecutive frames per descent window (profile errors)
+STAT_SMOOTH = 7                # frames in the running median of the surface angle
+STAT_MIN_TAIL_FRACTION = 0.4   # the stationary window keeps at least this share of the frames
+N_BOOTSTRAP = 300
 
 
-def jackknife_se(values) -> np.ndarray:
-    """The delete-one jackknife standard error, point by point, of an estimate whose n
-    leave-one-block-out values are ``values``: sqrt((n - 1) / n sum (v_i - mean)^2)
-    (Efron & Tibshirani, An Introduction to the Bootstrap, 1993, eq. 11.5), over the
-    finite values (NaN where fewer than two are)."""
+def _spread(values):
+    """Point by point over the first axis: the number of finite values and the sum of their
+    squared deviations from their mean."""
     a = np.asarray(values, float)
     ok = np.isfinite(a)
     n = ok.sum(axis=0)
     mean = np.where(ok, a, 0.0).sum(axis=0) / np.maximum(n, 1)
-    ss = (np.where(ok, a - mean, 0.0) ** 2).sum(axis=0)
-    return np.where(n >= 2, np.sqrt((n - 1) / np.maximum(n, 1) * ss), np.nan)
+    return n, (np.where(ok, a - mean, 0.0) ** 2).sum(axis=0)
 
 
 def block_se(values) -> np.ndarray:
     """The standard error of the mean of blocks, point by point: the blocks' sample
     standard deviation over sqrt(blocks), from the finite values (NaN where fewer than two
     blocks have one)."""
-    a = np.asarray(values, float)
-    ok = np.isfinite(a)
-    n = ok.sum(axis=0)
-    z = np.where(ok, a, 0.0)
-    mean = z.sum(axis=0) / np.maximum(n, 1)
-    ss = (np.where(ok, a - mean, 0.0) ** 2).sum(axis=0)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        return np.where(n >= 2, np.sqrt(ss / np.maximum(n - 1, 1) / np.maximum(n, 1)), np.nan)
-STAT_SMOOTH = 7                # frames in the running median of the surface angle
-STAT_MIN_TAIL_FRACTION = 0.4   # the stationary window keeps at least this share of the frames
-N_BOOTSTRAP = 300
+    n, ss = _spread(values)
+    return np.where(n >= 2, np.sqrt(ss / np.maximum(n - 1, 1) / np.maximum(n, 1)), np.nan)
+
+
+def jackknife_se(values) -> np.ndarray:
+    """The delete-one jackknife standard error, point by point, of an estimate whose n
+    leave-one-block-out values are ``values``: sqrt((n - 1) / n sum (v_i - mean)^2)
+    (Efron & Tibshirani, An Introduction to the Bootstrap, 1993, chapter 11), over the
+    finite values (NaN where fewer than two are)."""
+    n, ss = _spread(values)
+    return np.where(n >= 2, np.sqrt((n - 1) / np.maximum(n, 1) * ss), np.nan)
 
 # per-grain inputs of the stress and wall fields (dem_cases.case.STRESS_COLUMNS): the pair
 # (contact) part of LIGGGHTS's compute stress/atom, stress times volume in the LAMMPS

@@ -495,6 +495,14 @@ def test_block_standard_error_is_that_of_a_mean_of_blocks():
     assert np.isnan(se[2])
 
 
+def test_jackknife_of_the_mean_is_its_standard_error():
+    # for the mean, the delete-one jackknife reproduces the textbook standard error
+    # s / sqrt(n) exactly (Efron & Tibshirani 1993, ch. 11): an identity, to rounding
+    x = np.random.default_rng(3).normal(size=(7, 5))
+    loo = np.array([(x.sum(axis=0) - x[i]) / 6 for i in range(7)])
+    assert cg.jackknife_se(loo) == pytest.approx(x.std(axis=0, ddof=1) / np.sqrt(7), rel=1e-12)
+
+
 def test_window_profile_errors_cover_the_scatter_between_realisations(tmp_path):
     """Two independent realisations of one tilted, noisy synthetic drain: the difference of
     their descent-window profiles (h, q, k, q_flux) and surface shapes, over the combined
