@@ -352,6 +352,34 @@ def layer_table(fs) -> list[str]:
 
 
 LONG_DRAWDOWN_L = 3.0   # a run whose windows span this many L of drawdown gets its own table
+NEAR_SURFACE_DEPTH_L = 0.3   # where the descent's contrast across the width is read
+
+
+def _near_surface_slopes(f, H) -> list[tuple]:
+    """Per descent window: the least-squares slope across the width (two D from the walls)
+    of the DEM's W in the frame descending with the surface, NEAR_SURFACE_DEPTH_L x L below
+    the mean surface, with the line fit's standard error; and the kinematic model's slope
+    at the same height with the run's K through the origin and with its virtual origin."""
+    import h5py
+
+    from model.kinematic import DeepFlow
+    L, D = f["L"], f["D"]
+    depth = NEAR_SURFACE_DEPTH_L * L
+    with h5py.File(ROOT / "reference" / f["case"] / "fields.h5", "r") as F:
+        X, Zr = F["surface/X"][()], F["surface/Zrel"][()]
+        rows = [F["surface"][k]["W"][()][np.argmin(np.abs(Zr + depth))]
+                for k in sorted(F["surface"]) if k.startswith("window_")]
+    m = (X > -L + 2 * D) & (X < -2 * D)
+    fo, fv = DeepFlow(L, f["K"], f["Q"]), DeepFlow(L, f["K_virtual_origin"], f["Q"])
+    out = []
+    for h, row in zip(H, rows):
+        ok = m & np.isfinite(row)
+        (sd, _), cov = np.polyfit(X[ok], row[ok], 1, cov=True)
+        z = np.full(ok.sum(), h - depth)
+        so = np.polyfit(X[ok], fo.W(X[ok], z), 1)[0]
+        sv = np.polyfit(X[ok], fv.W(X[ok], z - f["Z0"]), 1)[0]
+        out.append((float(sd), float(np.sqrt(cov[0, 0])), float(so), float(sv)))
+    return out
 
 
 def long_drawdown(fs) -> list[str]:
@@ -374,6 +402,7 @@ def long_drawdown(fs) -> list[str]:
         t_o = np.degrees(np.arctan(surface_tilt(f["L"], f["K"], f["Q"], H0, H, margin)))
         t_v = np.degrees(np.arctan(surface_tilt(f["L"], f["K_virtual_origin"], f["Q"], H0, H, margin, z0=f["Z0"])))
         q = ws["quantities"]
+        slopes = _near_surface_slopes(f, H)
         out += [f"`{f['case']}`: {len(dd)} descent windows from {dd[0]:.2f} to {dd[-1]:.2f} L of drawdown "
                 f"(H = {H[0] * 1e3:.0f} to {H[-1] * 1e3:.0f} mm, H B / L² = {H[0] * f['B'] / f['L'] ** 2:.2f} to "
                 f"{H[-1] * f['B'] / f['L'] ** 2:.2f}). The surface angle trends by "
@@ -385,27 +414,42 @@ def long_drawdown(fs) -> list[str]:
                    if ws["verdict_from"] is None else
                    f"every quantity has settled from window {ws['verdict_from']}."), "",
                 "| window | H (mm) | drawdown (L) | surface angle, DEM (deg) | layer model (deg) | "
-                "flat fill tilted by the deep flow alone, K origin (deg) | the same, virtual origin (deg) |",
-                "| --- | --- | --- | --- | --- | --- | --- |"]
+                "flat fill tilted by the deep flow alone, K origin (deg) | the same, virtual origin (deg) | "
+                f"dW/dX {NEAR_SURFACE_DEPTH_L:g} L below the surface, DEM (1/s) | kinematic, K origin | "
+                "kinematic, virtual origin |",
+                "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
         for i, (w, x) in enumerate(zip(per, dd)):
+            sd, sd_se, so, sv = slopes[i]
             out.append(f"| {i} | {w['H'] * 1e3:.0f} | {x:.2f} | {w['angle_dem_deg']:.1f} | {w['angle_model_deg']:.1f} | "
-                       f"{t_o[i]:.1f} | {t_v[i]:.1f} |")
+                       f"{t_o[i]:.1f} | {t_v[i]:.1f} | {pm(sd, sd_se, f='.3f')} | {so:.3f} | {sv:.3f} |")
         dem = np.array([w["angle_dem_deg"] for w in per])
         model = np.array([w["angle_model_deg"] for w in per])
         settled = q["surface_angle_deg"]["settles_at_window"] is not None
         faster = int(np.sum((t_o > dem) & (t_v > dem)))
+        sl = np.array(slopes)
+        even = (np.abs(sl[:, 0]) < np.abs(sl[:, 2])) & (np.abs(sl[:, 0]) < np.abs(sl[:, 3]))
+        uneven = int(even.sum())
+        h_even = (H[even].min(), H[even].max()) if uneven else (np.nan, np.nan)
+        zero = np.abs(sl[:, 0]) < 2 * sl[:, 1]
+        flat = int(zero.sum())
+        h_flat = (H[zero].min(), H[zero].max()) if flat else (np.nan, np.nan)
         out += ["", f"The layer model puts the surface at {model.min():.1f}-{model.max():.1f} deg in every window; "
                 f"the DEM surface goes from {dem[0]:.1f} to {dem[-1]:.1f} deg, and its angle "
                 + ("has settled" if settled else "is still rising in the last window") + ". "
                 f"In {faster} of {len(dem)} windows the kinematic deep flow with either fitted K would have tilted "
-                "a flat fill further than the DEM surface is tilted (the last two columns: to first order, every "
+                "a flat fill further than the DEM surface is tilted (the two tilt columns: to first order, every "
                 "point of the surface descending with W at the mean height, and no avalanche below the angle "
                 "of repose)"
-                + (": near the free surface the DEM descends more evenly than the kinematic model with the K of "
-                   "the deep rows, as if K went on growing with height up to the surface ('K against height'). "
+                + (f"; and in {uneven} of {len(dem)} windows (H = {h_even[0] * 1e3:.0f}-{h_even[1] * 1e3:.0f} mm) "
+                   f"the DEM's descent {NEAR_SURFACE_DEPTH_L:g} L below the surface varies across the width less "
+                   "than the kinematic model's with either K (the last three columns; dW/dX < 0: faster towards "
+                   "the orifice)" + (f", and is zero within two standard errors in {flat} (H = {h_flat[0] * 1e3:.0f}-"
+                   f"{h_flat[1] * 1e3:.0f} mm)" if flat else "") + ". There the DEM descends more "
+                   "evenly near the free surface than the kinematic model with the K of the deep rows, as if K "
+                   "went on growing with height up to the surface ('K against height'). "
                    "The layer is not stationary in these windows because the surface has not reached its "
                    "avalanching state within this drawdown, not because a closure drifts at a fixed state."
-                   if faster == len(dem) and not settled else "."), ""]
+                   if faster == len(dem) and not settled and uneven else "."), ""]
     return out or ["No committed run has descent windows spanning "
                    f"{LONG_DRAWDOWN_L:g} L of drawdown or more.", ""]
 
