@@ -30,7 +30,7 @@ from dem_cases.case import (bulk_solid_fraction, deep_rows_top, deep_rows_top_ne
 
 from . import dumps as dmp
 from . import fields as fl
-from .fields_io import STRESS_FIELDS, write_h5
+from .fields_io import STRESS_FIELDS, WINDOW_PROFILE_ERRORS, write_h5
 from .grid import Accumulator, Grid
 from dem_cases.atomic import require_writable
 from dem_cases.provenance import harness_version, verify_dumps
@@ -507,10 +507,12 @@ class SiloCoarseGraining:
 
         def deep_on_window(G, Hw):
             # the silo-frame field at Z' + H on the window grid; cells above the deep
-            # grid's top row or without data filled (U0 = 0, W0 = the descent rate)
+            # grid's top row or without data filled (U0 = 0, W0 = the descent rate) and
+            # counted
             iz = np.clip(np.searchsorted(Z, self.win_grid.z + Hw) - 1, 0, len(Z) - 1)
             U0, W0 = G["U"][iz], G["W"][iz]
-            return np.where(np.isfinite(U0), U0, 0.0), np.where(np.isfinite(W0), W0, self.hdot)
+            return (np.where(np.isfinite(U0), U0, 0.0), np.where(np.isfinite(W0), W0, self.hdot),
+                    int((~np.isfinite(W0)).sum()))
         for wi, blocks in enumerate(self.wins):
             if not self.win_frames[wi]:
                 continue
@@ -520,13 +522,8 @@ class SiloCoarseGraining:
             Hw = float(np.mean(self.H[self.win_frames[wi]]))
             Zs = fl.free_surface(self.win_grid.z, Fw["phi"], fl.SURFACE_PHI_SHARE * c0)
             alpha, _ = fl.surface_angle(self.win_grid.x, Zs, 2 * D)
-            # deep flow on the window grid: the silo-frame field at Z' + H; cells above the
-            # deep grid's top row or without data are filled and counted
-            zabs = self.win_grid.z + Hw
-            iz = np.clip(np.searchsorted(Z, zabs) - 1, 0, len(Z) - 1)
-            filled = int((~np.isfinite(F["W"][iz])).sum())
-            U0w, W0w = deep_on_window(F, Hw)
-            above = float(np.clip(zabs.max() - Z[-1], 0, None))
+            U0w, W0w, filled = deep_on_window(F, Hw)
+            above = float(np.clip(self.win_grid.z.max() + Hw - Z[-1], 0, None))
             prof = None
             Zs_se = None
             if self.side and np.isfinite(alpha):
@@ -542,12 +539,13 @@ class SiloCoarseGraining:
                     # add in quadrature
                     Fb = [b.fields(min_count=3) for b in blocks]
                     pb = [profiles(G) for G in Fb]
-                    pj = [profiles(Fw, *deep_on_window(G, Hw)) for G in jack]
-                    for k2 in ("h", "q", "k", "q_flux", "zsurf"):
+                    pj = [profiles(Fw, *deep_on_window(G, Hw)[:2]) for G in jack]
+                    for name in WINDOW_PROFILE_ERRORS:
+                        k2 = name[:-3]
                         se = block_se([p[k2] for p in pb])
                         if pj:
                             se = np.hypot(se, jackknife_se([p[k2] for p in pj]))
-                        prof[k2 + "_se"] = se
+                        prof[name] = se
                     Zs_se = block_se([fl.free_surface(self.win_grid.z, G["phi"], fl.SURFACE_PHI_SHARE * c0)
                                       for G in Fb])
             elif self.side:

@@ -45,7 +45,7 @@ LONG_NAMES = {"X": "horizontal position, silo frame (orifice wall at 0)",
               "W_se": "standard error of W (block bootstrap over the steady frames)",
               "J_se": "standard error of the current J (block bootstrap over the steady frames)",
               **{k: f"standard error of {k[:-3]} (blocks of the window's frames)"
-                 for k in ("h_se", "q_se", "k_se", "q_flux_se", "zsurf_se", "Zs_se")}}
+                 for k in WINDOW_PROFILE_ERRORS + ("Zs_se",)}}
 HALF_WIDTH = ("J", "J_se", "psi", "J_velocity", "psi_velocity")
 
 

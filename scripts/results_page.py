@@ -25,8 +25,8 @@ from analysis.scoring import RunData, format_params, load_theory, score
 from model.calibrate import PAPER_LAMBDA, fit_rows
 from model.theories import SHIPPED
 from analysis import ladder
-from analysis.table1 import beverloo_ratio, camera_over_meter, paper_beverloo
-from analysis.table1 import front_over_gap as _front_over_gap
+from analysis import table1
+from analysis.table1 import beverloo_ratio, paper_beverloo
 
 ROOT = Path(__file__).resolve().parent.parent
 PAGE = ROOT / "docs" / "results.md"
@@ -454,9 +454,9 @@ def long_drawdown(fs) -> list[str]:
                    f"{LONG_DRAWDOWN_L:g} L of drawdown or more.", ""]
 
 
-def front_over_gap(case):
-    """analysis.table1.front_over_gap of a committed reference case."""
-    return _front_over_gap(ROOT / "reference" / case)
+def table1_row(f, pb) -> dict:
+    """analysis.table1.row of a committed reference case."""
+    return table1.row(ROOT / "reference" / f["case"], f, pb)
 
 
 def table1_analogue(fs) -> list[str]:
@@ -469,18 +469,15 @@ def table1_analogue(fs) -> list[str]:
             "| run | B/D | b/D | Q^ | I_max | Q meter / paper's Beverloo fit (± the fit's error there) | camera / gap average | "
             "camera / meter |", "| --- | --- | --- | --- | --- | --- | --- | --- |"]
     for f in fs:
-        av = f.get("avalanche") or {}
-        rb, rb_se = beverloo_ratio(pb, f["Q_meter"], f["b"], f["D"])
-        fg = front_over_gap(f["case"])
-        cam = "-" if fg is None else f"{fg[0]:.3f} ± {fg[1]:.3f}"
+        r = table1_row(f, pb)
+        cam = "-" if r["camera_over_gap"] is None else f"{r['camera_over_gap']:.3f} ± {r['camera_over_gap_se']:.3f}"
         # the camera analogue of the paper's Q / (mdot / (c0 rho_s B)): the front layer's
         # velocity discharge over the metered one
-        cam_m = "-" if fg is None else f"{camera_over_meter(fg, f):.3f}"
-        qh = av.get("Qhat")
-        im = av.get("I_max")
+        cam_m = "-" if r["camera_over_meter"] is None else f"{r['camera_over_meter']:.3f}"
+        qh, im = r["Qhat"], r["I_max"]
         rows.append(f"| {f['case']} | {f['B'] / f['D']:.0f} | {f['b'] / f['D']:.0f} | "
                     f"{'-' if qh is None else f'{qh:.2f}'} | {'-' if im is None else f'{im:.3f}'} | "
-                    f"{rb:.2f} ± {rb_se:.2f} | {cam} | {cam_m} |")
+                    f"{r['Q_meter_over_beverloo']:.2f} ± {r['Q_meter_over_beverloo_se']:.2f} | {cam} | {cam_m} |")
     return rows
 
 
@@ -596,8 +593,9 @@ def table1_summary(fs) -> list[str]:
     """One sentence for the README: the metered discharge over the paper's Beverloo fit,
     with that fit's error at the DEM geometries, and the camera over the gap average."""
     pb = paper_beverloo()
-    r = [beverloo_ratio(pb, f["Q_meter"], f["b"], f["D"]) for f in fs]
-    cams = [(fg[0], f["B"] / f["D"]) for f, fg in ((f, front_over_gap(f["case"])) for f in fs) if fg is not None]
+    t1 = [table1_row(f, pb) for f in fs]
+    r = [(t["Q_meter_over_beverloo"], t["Q_meter_over_beverloo_se"]) for t in t1]
+    cams = [(t["camera_over_gap"], f["B"] / f["D"]) for f, t in zip(fs, t1) if t["camera_over_gap"] is not None]
     cam = [c for c, _ in cams]
     low_bd = sorted({round(bd) for c, bd in cams if c < 0.93})
     lo, hi = pb["camera_over_scale"]
