@@ -8,9 +8,64 @@ NP     ?= 2
 PYTHON ?= python3
 VENV   ?= .venv
 RUNS   ?= runs
+MATERIAL ?= glass
 PY     := $(VENV)/bin/python
 
 CASES    := $(basename $(notdir $(wildcard dem_cases/cases/*.toml)))
+
+# ------------------------------------------------ the variables a user types, checked
+# Checked here, at parse time, before any recipe runs: a wrong value stops make with one
+# line naming the variable, the value and the valid choices. $(value X) takes the text as
+# typed, so a `$(shell ...)` in it is never expanded; the checked values are simple
+# variables and every recipe quotes them.
+override CASE     := $(value CASE)
+override NP       := $(value NP)
+override RUNS     := $(value RUNS)
+override MATERIAL := $(value MATERIAL)
+_empty :=
+_space := $(_empty) $(_empty)
+_tab   := $(_empty)	$(_empty)
+define _newline
+
+
+endef
+_lower  := a b c d e f g h i j k l m n o p q r s t u v w x y z
+_upper  := A B C D E F G H I J K L M N O P Q R S T U V W X Y Z
+_digits := 0 1 2 3 4 5 6 7 8 9
+# whitespace made visible (so that it is never stripped away), then the allowed
+# characters removed one by one: what is left is the text's foreign characters
+_visible = $(subst $(_newline),^,$(subst $(_tab),^,$(subst $(_space),^,$1)))
+_strip   = $(if $2,$(call _strip,$(subst $(firstword $2),,$1),$(wordlist 2,$(words $2),$2)),$1)
+_foreign = $(call _strip,$(call _visible,$1),$2)
+_shq     = '$(subst ','\'',$1)'
+_refuse  = $(error $(shell $(PYTHON) scripts/make_vars.py $1 $(call _shq,$2) $3 2>/dev/null || echo "error: $1 is not valid"))
+# a name by the pattern [a-z0-9][a-z0-9._-]*
+_is_name = $(if $(strip $1),$(if $(call _foreign,$1,$(_lower) $(_digits) . _ -),,$(if $(filter .% _% -%,$1),,yes)))
+
+_runs_ok = $(if $(strip $(RUNS)),$(if $(call _foreign,$(RUNS),$(_lower) $(_upper) $(_digits) . _ - /),,$(if $(filter ..,$(subst /, ,$(RUNS))),,yes)))
+_runs_abs := $(abspath $(RUNS))
+_runs_bad  = $(or $(filter /%,$(if $(RUNS_ANYWHERE),,$(RUNS))),$(filter $(CURDIR) $(patsubst %/,%,$(dir $(CURDIR))) /,$(_runs_abs)),$(filter $(CURDIR)/reference $(CURDIR)/reference/% $(CURDIR)/.git $(CURDIR)/.git/%,$(_runs_abs)))
+ifeq ($(_runs_ok),)
+  $(call _refuse,RUNS,$(RUNS),)
+endif
+ifneq ($(_runs_bad),)
+  $(call _refuse,RUNS,$(RUNS),)
+endif
+RUN_DIRS := $(patsubst $(RUNS)/%/case.json,%,$(wildcard $(RUNS)/*/case.json))
+ifeq ($(call _is_name,$(CASE)),)
+  $(call _refuse,CASE,$(CASE),$(CASES) $(RUN_DIRS))
+endif
+ifeq ($(filter $(CASE),$(CASES) $(RUN_DIRS)),)
+  $(call _refuse,CASE,$(CASE),$(CASES) $(RUN_DIRS))
+endif
+MATERIALS := $(basename $(notdir $(wildcard dem_cases/calibration/*.toml)))
+ifeq ($(and $(call _is_name,$(MATERIAL)),$(filter $(MATERIAL),$(MATERIALS))),)
+  $(call _refuse,MATERIAL,$(MATERIAL),$(MATERIALS))
+endif
+ifneq ($(or $(if $(strip $(NP)),,empty),$(call _foreign,$(NP),$(_digits)),$(filter 0%,$(NP))),)
+  $(call _refuse,NP,$(NP),)
+endif
+
 CAMPAIGN := $(basename $(notdir $(shell grep -l '^campaign *= *true' dem_cases/cases/*.toml)))
 MODEL_SRC    := $(wildcard model/*.py)
 ANALYSIS_SRC := $(wildcard analysis/*.py)
@@ -81,34 +136,35 @@ deps: venv liggghts
 
 # ---------------------------------------------------------------------- stages
 $(RUNS)/%/in.silo: dem_cases/cases/%.toml $(RENDER_SRC) | $(VENV)/.installed
-	$(VENV)/bin/silo-render $< $(RUNS)/$*
+	$(VENV)/bin/silo-render '$<' '$(RUNS)/$*'
 
 $(RUNS)/%/dumps.done: $(RUNS)/%/in.silo dem_cases/run.py | liggghts
-	$(VENV)/bin/silo-run $(RUNS)/$* --np $(NP)
+	$(VENV)/bin/silo-run '$(RUNS)/$*' --np '$(NP)'
 
 $(RUNS)/%/fields.h5: $(RUNS)/%/dumps.done $(CG_SRC)
-	$(VENV)/bin/silo-coarse-grain --case $(RUNS)/$*/case.json --dumps '$(RUNS)/$*/dumps/dump.*.bin' \
-	    --outflow $(RUNS)/$*/outflow.txt -o $@
+	$(VENV)/bin/silo-coarse-grain --case '$(RUNS)/$*/case.json' --dumps '$(RUNS)/$*/dumps/dump.*.bin' \
+	    --outflow '$(RUNS)/$*/outflow.txt' -o '$@'
 
 $(RUNS)/%/fit.json: $(RUNS)/%/fields.h5 $(FIT_SRC) $(CALIBRATIONS)
-	$(VENV)/bin/silo-fit $(RUNS)/$*
+	$(VENV)/bin/silo-fit '$(RUNS)/$*'
 
 # the kernel-width plateau (three more coarse-grainings of the dumps): made for the demo
 # and on request (make plateau CASE=name); the report shows it when present
 $(RUNS)/%/plateau.json: $(RUNS)/%/dumps.done $(ANALYSIS_SRC) scripts/fit.py scripts/plateau.py | $(VENV)/.installed
-	$(PY) scripts/plateau.py $(RUNS)/$*
+	$(PY) scripts/plateau.py '$(RUNS)/$*'
 
 $(RUNS)/%/report/index.html: $(RUNS)/%/fit.json $(REPORT_SRC)
-	$(VENV)/bin/silo-report $(RUNS)/$*
+	$(VENV)/bin/silo-report '$(RUNS)/$*'
 
 crossings: | $(VENV)/.installed  ## the discharge counted from grains crossing planes (needs the dumps)
-	$(PY) scripts/crossings.py $(RUNS)/$(CASE)
+	$(PY) scripts/crossings.py '$(RUNS)/$(CASE)'
 
 decomposition: | $(VENV)/.installed  ## the load balance of processor grids on a run's dumps
-	$(PY) scripts/decomposition.py $(RUNS)/$(CASE)
+	$(PY) scripts/decomposition.py '$(RUNS)/$(CASE)'
 
 estimate: | $(VENV)/.installed
-	@$(VENV)/bin/silo-estimate dem_cases/cases/$(CASE).toml --np $(NP)
+	@test -f 'dem_cases/cases/$(CASE).toml' || { echo "error: CASE='$(CASE)' has no case file dem_cases/cases/$(CASE).toml to estimate" >&2; exit 2; }
+	@$(VENV)/bin/silo-estimate 'dem_cases/cases/$(CASE).toml' --np '$(NP)'
 
 render:       $(RUNS)/$(CASE)/in.silo
 run:          $(RUNS)/$(CASE)/dumps.done
@@ -116,20 +172,20 @@ coarse-grain: $(RUNS)/$(CASE)/fields.h5
 fit:          $(RUNS)/$(CASE)/fit.json
 report:       $(RUNS)/$(CASE)/fields.h5 $(RUNS)/$(CASE)/fit.json $(RUNS)/$(CASE)/report/index.html
 plateau:      $(RUNS)/$(CASE)/plateau.json
-	@$(MAKE) --no-print-directory -W $(RUNS)/$(CASE)/fit.json report CASE=$(CASE) >/dev/null
+	@$(MAKE) --no-print-directory -W '$(RUNS)/$(CASE)/fit.json' report CASE='$(CASE)' >/dev/null
 
 demo: deps
-	@$(MAKE) --no-print-directory $(RUNS)/demo/plateau.json
+	@$(MAKE) --no-print-directory '$(RUNS)/demo/plateau.json'
 	@$(MAKE) --no-print-directory report CASE=demo
-	@echo "report: $(RUNS)/demo/report/index.html"
+	@echo 'report: $(RUNS)/demo/report/index.html'
 
 # -------------------------------------------------------------------- campaign
 reports/campaign/index.html: $(foreach c,$(CAMPAIGN),$(RUNS)/$(c)/fit.json) $(CAMPAIGN_SRC)
-	$(PY) scripts/campaign.py $(foreach c,$(CAMPAIGN),$(RUNS)/$(c)) -o reports/campaign
+	$(PY) scripts/campaign.py $(foreach c,$(CAMPAIGN),'$(RUNS)/$(c)') -o reports/campaign
 
 # with -jN give each run 1 rank (make -j2 campaign NP=1): N runs then share the cores
 campaign: deps
-	@$(MAKE) --no-print-directory NP=$(NP) reports/campaign/index.html
+	@$(MAKE) --no-print-directory NP='$(NP)' reports/campaign/index.html
 	@echo "campaign report: reports/campaign/index.html"
 
 # ------------------------------------------------------------------ reference
@@ -139,14 +195,14 @@ REF_CASES := $(basename $(notdir $(wildcard dem_cases/cases/ref-*.toml)))
 # the whole reference campaign from scratch: every ref-* case's estimate first, then each
 # run (resuming from its restarts), report, plateau, crossings and publish, then the campaign report
 reference-campaign: deps
-	@for c in $(REF_CASES); do $(MAKE) --no-print-directory estimate CASE=$$c NP=$(NP) || exit 1; done
+	@for c in $(REF_CASES); do $(MAKE) --no-print-directory estimate CASE="$$c" NP='$(NP)' || exit 1; done
 	@for c in $(REF_CASES); do \
-	  for t in run report plateau crossings publish; do $(MAKE) --no-print-directory $$t CASE=$$c NP=$(NP) || exit 1; done; \
+	  for t in run report plateau crossings publish; do $(MAKE) --no-print-directory $$t CASE="$$c" NP='$(NP)' || exit 1; done; \
 	done
 	@$(MAKE) --no-print-directory reference
 
 publish: | $(VENV)/.installed  ## copy a finished run's compact outputs to reference/<case>
-	$(PY) scripts/reference.py $(RUNS)/$(CASE)
+	$(PY) scripts/reference.py '$(RUNS)/$(CASE)'
 
 # every published case's fit and report redone from its fields.h5 (after a change to the fit)
 refit-reference: | $(VENV)/.installed
@@ -169,9 +225,8 @@ reference-versions: | $(VENV)/.installed
 
 # ----------------------------------------------------------------- calibration
 # regenerates the committed dem_cases/calibration/glass.json (shear cell, chutes, confined chutes: about 25 min on 2 cores)
-MATERIAL ?= glass
 calibrate: deps
-	$(PY) scripts/calibrate.py dem_cases/calibration/$(MATERIAL).toml --write
+	$(PY) scripts/calibrate.py 'dem_cases/calibration/$(MATERIAL).toml' --write
 
 # ------------------------------------------------------------------ checks
 test: deps
@@ -219,5 +274,7 @@ reports/reference/index.html: $(foreach d,$(REFERENCE),$(d)/fit.json) $(CAMPAIGN
 figures: venv
 	$(PY) scripts/model_figures.py reports/model
 
+# removes only a run directory that describes itself (holds case.json), never $(RUNS) itself
 clean-case:  ## remove one case's run directory: make clean-case CASE=name
-	rm -rf $(RUNS)/$(CASE)
+	@test -f '$(RUNS)/$(CASE)/case.json' || { echo "error: CASE='$(CASE)': '$(RUNS)/$(CASE)' holds no case.json, so it is no run directory; nothing removed" >&2; exit 2; }
+	rm -rf -- '$(RUNS)/$(CASE)'
