@@ -68,6 +68,10 @@ SCHEMA: dict[str, dict[str, tuple[dict, object]]] = {
         "orifice_opening": (_num(1e-5, 10.0, lo_open=True), REQUIRED),  # b, m
         "orifice_height": (_num(0.0, 10.0), 0.0),                       # lower edge above floor, m
         "orifice": ({"kind": "choice", "choices": ("side", "bottom")}, "side"),
+        # a pre-cut start (side orifice): the fill is made higher, cut along a plane at this
+        # angle (deg) through fill_height at mid-width, falling towards the orifice, and
+        # settled again before the orifice opens; 0 keeps the flat fill
+        "precut_angle": (_num(0.0, 40.0), 0.0),
     },
     "grains": {
         "diameter": (_num(1e-5, 0.1, lo_open=True), REQUIRED),          # mean D, m
@@ -111,6 +115,18 @@ SCHEMA: dict[str, dict[str, tuple[dict, object]]] = {
         # deep flow only: the re-inserted grains change the avalanching layer
         "recirculate": ({"kind": "bool"}, False),
         "recirculate_rate": (_num(0.0, 1e3, lo_open=True), None),
+        # how the grains are put back: "rain" inserts them at recirculate_rate into a slab
+        # 0.3 L above the mean surface, falling at 0.5 m/s (fine for the deep flow, not for
+        # the layer); "gentle" puts back, every reinsert_interval, the grains missing from
+        # the fill's count (a count feedback that holds H), spread over columns of
+        # reinsert_column D across the width, each into a slab whose lowest grain clears
+        # the column's highest grain by reinsert_gap D, released at reinsert_speed (m/s,
+        # downwards; 0 at rest)
+        "reinsert": ({"kind": "choice", "choices": ("rain", "gentle")}, "rain"),
+        "reinsert_gap": (_num(0.0, 20.0), 0.5),
+        "reinsert_column": (_num(1.5, 20.0), 3.0),
+        "reinsert_interval": (_num(0.0, 1.0, lo_open=True), 0.02),
+        "reinsert_speed": (_num(0.0, 5.0), 0.0),
     },
     "output": {
         # per-grain stress (kinetic and contact parts) and front/back wall forces in the
@@ -279,18 +295,39 @@ def _check_consistency(p: dict):
         if dr["duration"] is None:
             raise CaseError(f"drain.final_height = {dr['final_height']}: a recirculating drain keeps "
                             "H at fill_height; give drain.duration (s) instead")
-        if dr["recirculate_rate"] is None:
+        if dr["recirculate_rate"] is None and dr["reinsert"] == "rain":
             raise CaseError("drain.recirculate_rate: missing; a recirculating drain needs the mass "
                             "rate (kg/s) at which grains are re-inserted, the expected discharge; "
                             "allowed range is (0, 1000]")
         need = recirculation_zone(g, D)[1] + D
+        if dr["reinsert"] == "gentle":
+            # the slabs follow the surface: its high end at up to 35 deg, plus the slab
+            need = g["fill_height"] + 0.5 * g["width"] * math.tan(math.radians(35.0)) + (
+                dr["reinsert_gap"] + 6.0) * D
         if g["height"] < need:
             raise CaseError(f"geometry.height = {g['height']}: a recirculating drain inserts grains "
                             f"up to {need - D:.4g} m (above the tilted surface); allowed range is "
                             f">= {need:.4g} m")
+    elif dr["reinsert"] != "rain":
+        raise CaseError(f"drain.reinsert = {dr['reinsert']!r}: only used with drain.recirculate = true")
     elif dr["recirculate_rate"] is not None:
         raise CaseError(f"drain.recirculate_rate = {dr['recirculate_rate']}: only used with "
                         "drain.recirculate = true")
+    if g["precut_angle"] > 0:
+        if g["orifice"] != "side":
+            raise CaseError(f"geometry.precut_angle = {g['precut_angle']}: a pre-cut surface needs a "
+                            "side orifice (geometry.orifice = \"side\"); allowed value here is 0")
+        top = precut_fill_height(g, D)
+        if top + 2 * D > g["height"]:
+            raise CaseError(f"geometry.precut_angle = {g['precut_angle']}: the fill before the cut "
+                            f"reaches {top:.4g} m (fill_height + L/2 tan(angle) + 2 D), above "
+                            f"height - 2 D = {g['height'] - 2 * D:.4g} m; allowed are angles with "
+                            f"fill_height + L/2 tan(angle) + 4 D <= height")
+        if g["fill_height"] - 0.5 * g["width"] * math.tan(math.radians(g["precut_angle"])) \
+                <= g["orifice_opening"]:
+            raise CaseError(f"geometry.precut_angle = {g['precut_angle']}: the cut's low end at the "
+                            "orifice wall lies below the orifice's top; allowed are angles with "
+                            "fill_height - L/2 tan(angle) > orifice_opening")
     if num["dump_interval"] > num["restart_interval"]:
         raise CaseError(f"numerics.restart_interval = {num['restart_interval']}: must be >= "
                         f"numerics.dump_interval = {num['dump_interval']}")
@@ -326,6 +363,13 @@ def recirculated_drawdown(metered_count, grain_volume, span, gap, c0):
 # deep, so that they rain onto the surface from at most about 0.6 L + 6 D.
 RECIRC_ZONE_L = 0.3
 RECIRC_ZONE_D = (2.0, 6.0)
+
+
+def precut_fill_height(geometry: dict, D: float) -> float:
+    """How high a pre-cut case is filled before the cut (m): the cut plane's high end at
+    the far wall, fill_height + L/2 tan(precut_angle), plus 2 D."""
+    a = math.radians(geometry.get("precut_angle", 0.0))
+    return geometry["fill_height"] + 0.5 * geometry["width"] * math.tan(a) + 2 * D
 
 
 def recirculation_zone(geometry: dict, D: float) -> tuple[float, float]:
@@ -490,6 +534,9 @@ def derive(p: dict) -> dict:
         "size_classes": [{"diameter": d, "mass_fraction": w} for d, w in classes],
         "grain_volume_mean": v_mean,
         "grain_count_estimate": n_est,
+        # grains inserted by the fill: more than stay for a pre-cut start
+        "fill_insert_count": n_est if g.get("precut_angle", 0.0) == 0 else int(
+            C_ESTIMATE * span * B * (precut_fill_height(g, D) + g["orifice_height"]) / v_mean),
         "span": span,
         "discharge_estimate": q_est,
         "hdot_estimate": hdot,

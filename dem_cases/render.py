@@ -20,6 +20,8 @@ import sys
 from pathlib import Path
 
 from .atomic import atomic_write
+from model.scales import G
+
 from .case import DUMP_COLUMNS, Case, load_case, recirculation_zone
 
 TEMPLATE = Path(__file__).with_name("template") / "in.silo.tmpl"
@@ -34,7 +36,8 @@ class DeckError(ValueError):
 
 
 # template keys whose value is several deck lines written by the harness itself
-MULTILINE_KEYS = frozenset({"recirc_block", "template_fixes", "stress_setup", "wall_variables"})
+MULTILINE_KEYS = frozenset({"recirc_block", "template_fixes", "stress_setup", "wall_variables",
+                            "precut_block", "chunk_run", "gentle_block"})
 
 # deck expressions of the dump columns named in dem_cases.case.DUMP_COLUMNS/STRESS_COLUMNS
 DUMP_NAMES = {c: c for c in DUMP_COLUMNS}
@@ -199,7 +202,7 @@ def geometry(case: Case) -> dict:
         catch = _rect((-L, 0, -6 * D), (L, 0, -6 * D), (L, B, -6 * D), (-L, B, -6 * D))
         meter_side, catch_side = "0.0 0.0 -1.0", "0.0 0.0 -1.0"
     # random sequential insertion reaches a volume fraction of ~0.25 in a narrow gap: size the region for 0.22
-    n = d["grain_count_estimate"]
+    n = d.get("fill_insert_count", d["grain_count_estimate"])
     span = xmax - xmin
     ins_h = n * d["grain_volume_mean"] / (0.22 * (span - 1.2 * dmax) * (B - 1.1 * dmax))
     ins_zlo = zf + dmax
@@ -242,6 +245,129 @@ def recirculation_block(case: Case, geo: dict, seeds: list, tmpl_fixes: list, pd
     return "\n".join(lines)
 
 
+def gentle_columns(case: Case, geo: dict) -> list[tuple[float, float]]:
+    """The x ranges (m) of the gentle re-insertion's columns: the silo's span cut into
+    equal columns of about drain.reinsert_column D."""
+    D = case.params["grains"]["diameter"]
+    span = geo["xmax"] - geo["xmin"]
+    n = max(int(round(span / (case.params["drain"]["reinsert_column"] * D))), 2)
+    w = span / n
+    return [(geo["xmin"] + k * w, geo["xmin"] + (k + 1) * w) for k in range(n)]
+
+
+def gentle_block(case: Case, geo: dict, seeds: list, tmpl_fixes: list, pdd: list) -> tuple[str, str]:
+    """The gentle re-insertion (drain.reinsert = "gentle"): its set-up, run once per drain
+    process where the rain's fix would be, and its loop, which replaces the drain chunk's
+    `run`. Every reinsert_interval the grains missing from the fill's count (n_target,
+    passed by the runner) are inserted at once into the union of thin slabs, one per
+    column, each lying reinsert_gap D above its column's highest landed grain (the grains land
+    from about that height, not from 0.3 L), spread over the columns by their volumes, so
+    by their widths. Each insertion draws a new seed from a rendered list of primes. The
+    insertion runs one step on its own, so that the inserted totals (gins_n, gins_m, in
+    the thermo rows) are counted before the next thermo row."""
+    p, d = case.params, case.derived
+    D = p["grains"]["diameter"]
+    dr = p["drain"]
+    dmax = max(c["diameter"] for c in d["size_classes"])
+    B = p["geometry"]["gap"]
+    cols = gentle_columns(case, geo)
+    every = max(int(round(dr["reinsert_interval"] / d["timestep"])), 1)
+    n_seeds = d["drain_steps"] // every + 10
+    pool = [next_prime(seeds[-1] + 1)]
+    while len(pool) < n_seeds:
+        pool.append(next_prime(pool[-1] + 1))
+    wall = 0.05 * D
+    setup = [
+        "# Gentle re-insertion: the grains metered out are put back every reins_every steps,",
+        "# as many as are missing from the fill's count n_target (a count feedback that holds",
+        "# H), into thin slabs just above the surface of each column (see gentle_chunk below)",
+        *tmpl_fixes,
+        f"fix pdd all particledistribution/discrete {seeds[1]} {len(pdd)} {' '.join(pdd)}",
+        f"variable reins_every equal {every}",
+        f"variable g_lift equal {dr['reinsert_gap'] * D:.8g}   # gap between the highest grain's top and the slab",
+        f"variable g_rtop equal {0.5 * dmax:.8g}",
+        f"variable g_slab equal {2.5 * dmax:.8g}     # slab thickness: a grain fits with 1.5 D of play",
+        f"variable g_speed equal {dr['reinsert_speed']:.8g}",
+        # a grain still falling from the last insertion is not the surface: the columns'
+        # highest grains are taken among those slower downwards than half the speed a grain
+        # released at reinsert_speed gains over one interval
+        f"variable g_landed atom vz>-{0.5 * (G * dr['reinsert_interval'] + dr['reinsert_speed']):.6g}",
+        "group gland variable g_landed",
+        "variable gins_n equal 0",
+        "variable gins_m equal 0",
+    ]
+    for k, (x0, x1) in enumerate(cols, 1):
+        lo = x0 + (wall if k == 1 else 0.0)
+        hi = x1 - (wall if k == len(cols) else 0.0)
+        setup.append(f"region gcol{k} block {x0:.8g} {x1:.8g} -1.0 1.0 -1.0 1.0 units box")
+        setup.append(f"variable gx{k}a equal {lo:.8g}")
+        setup.append(f"variable gx{k}b equal {hi:.8g}")
+        setup.append(f"region gslab{k} block {lo:.8g} {hi:.8g} {wall:.8g} {B - wall:.8g} 1.0 1.001 units box")
+    names = " ".join(f"gslab{k}" for k in range(1, len(cols) + 1))
+    setup.append(f"region gunion union {len(cols)} {names} units box")
+    for i in range(0, len(pool), 16):
+        head = "variable gseed index " if i == 0 else "    "
+        tail = " &" if i + 16 < len(pool) else ""
+        setup.append(head + " ".join(str(q) for q in pool[i:i + 16]) + tail)
+    loop = [
+        "# Gentle re-insertion's loop (drain.reinsert = \"gentle\"): sub-chunks of reins_every",
+        "# steps up to the chunk's end s_next; before each, the missing grains are inserted",
+        "label gentle_chunk",
+        "variable g_now equal $(step)",
+        "if \"${g_now} >= ${s_next}\" then \"jump SELF gentle_chunk_back\"",
+        "variable g_sub equal $(v_g_now+v_reins_every)",
+        "if \"${g_sub} > ${s_next}\" then \"variable g_sub equal ${s_next}\"",
+        "variable g_miss equal $(v_n_target-atoms)",
+        "if \"${g_miss} > 0\" then \"jump SELF gentle_insert\"",
+        "run            ${g_sub} upto",
+        "jump SELF gentle_chunk",
+        "label gentle_insert",
+        "region gunion delete",
+        "group gland delete",
+        "group gland variable g_landed",
+    ]
+    for k in range(1, len(cols) + 1):
+        loop += [
+            f"variable gz{k} equal $(bound(gland,zmax,gcol{k}))",
+            f"variable gz{k} equal $((v_gz{k}>v_Zfloor)*v_gz{k}+(v_gz{k}<=v_Zfloor)*v_Zfloor)",
+            f"region gslab{k} delete",
+            f"region gslab{k} block ${{gx{k}a}} ${{gx{k}b}} {wall:.8g} {B - wall:.8g} "
+            f"$(v_gz{k}+v_g_rtop+v_g_lift) $(v_gz{k}+v_g_rtop+v_g_lift+v_g_slab) units box",
+        ]
+    loop += [
+        f"region gunion union {len(cols)} {names} units box",
+        "next gseed",
+        "fix gins all insert/pack seed ${gseed} distributiontemplate pdd vel constant 0.0 0.0 -${g_speed} &",
+        "    insert_every once overlapcheck yes all_in yes particles_in_region ${g_miss} region gunion ntry_mc 10000",
+        "run            1",
+        "variable gins_n equal $(v_gins_n+f_gins[1])",
+        "variable gins_m equal $(v_gins_m+f_gins[2])",
+        "unfix gins",
+        "if \"${g_sub} > $(step)\" then \"run ${g_sub} upto\"",
+        "jump SELF gentle_chunk",
+    ]
+    return "\n".join(setup), "\n".join(loop)
+
+
+def precut_block(case: Case) -> tuple[str, str]:
+    """The fill's pre-cut (geometry.precut_angle > 0): once settled, the grains above the
+    plane through (-L/2, fill_height) falling at the angle towards the orifice wall are
+    deleted, and the bed settles again."""
+    g = case.params["geometry"]
+    a = math.radians(g["precut_angle"])
+    if g["precut_angle"] == 0:
+        return ("# (flat fill: geometry.precut_angle = 0)",) * 2
+    init = "variable cut_done equal 0"
+    block = "\n".join([
+        f"# Pre-cut surface at {g['precut_angle']:g} deg through fill_height at mid-width, then settle again",
+        "if \"${cut_done} == 0\" then \"variable cut_done equal 1\" &",
+        f"   \"region precut plane {-0.5 * g['width']:.8g} 0.0 {g['fill_height']:.8g} "
+        f"{math.sin(a):.8g} 0.0 {math.cos(a):.8g} units box\" &",
+        "   \"delete_atoms region precut\" \"print 'SILO-PRECUT atoms $(atoms)'\" \"jump SELF settle_loop\"",
+    ])
+    return init, block
+
+
 def deck_text(case: Case) -> str:
     p, d = case.params, case.derived
     geo = geometry(case)
@@ -259,10 +385,22 @@ def deck_text(case: Case) -> str:
                           f"density constant ${{rho}} radius constant {cl['diameter'] / 2:.9e}")
         pdd.append(f"pts{i + 1} {cl['mass_fraction']:.9f}")
     recirc = p["drain"].get("recirculate", False)
+    gentle = recirc and p["drain"].get("reinsert", "rain") == "gentle"
+    if gentle:
+        recirc_text, gentle_text = gentle_block(case, geo, seeds, tmpl_fixes, pdd)
+        chunk_run = "jump SELF gentle_chunk\nlabel gentle_chunk_back"
+        thermo_extra = " v_gins_n v_gins_m"
+    else:
+        recirc_text = (recirculation_block(case, geo, seeds, tmpl_fixes, pdd) if recirc
+                       else "# (no recirculation: drain.recirculate = false)")
+        gentle_text = "# (no gentle re-insertion: drain.reinsert = \"rain\" or no recirculation)"
+        chunk_run = "run            ${s_next} upto"
+        thermo_extra = " f_reins[1] f_reins[2]" if recirc else ""
+    precut_init, precut_text = precut_block(case)
     values = dict(
-        recirc_block=recirculation_block(case, geo, seeds, tmpl_fixes, pdd) if recirc
-        else "# (no recirculation: drain.recirculate = false)",
-        thermo_extra=" f_reins[1] f_reins[2]" if recirc else "",
+        recirc_block=recirc_text, gentle_block=gentle_text, chunk_run=chunk_run,
+        precut_init=precut_init, precut_block=precut_text,
+        thermo_extra=thermo_extra,
         name=case.name, description=p["case"]["description"] or "(no description)",
         width=p["geometry"]["width"], gap=p["geometry"]["gap"],
         orifice_opening=p["geometry"]["orifice_opening"],

@@ -228,6 +228,8 @@ class Runner:
         self.params, self.derived = info["params"], info["derived"]
         if np_ < 1 or np_ > 256:
             raise RunError(f"np = {np_}: allowed range is [1, 256]")
+        dr = self.params["drain"]
+        self.gentle = bool(dr.get("recirculate")) and dr.get("reinsert", "rain") == "gentle"
         try:
             self.grid = processor_grid(self.params, np_)
         except CaseError as exc:
@@ -326,8 +328,11 @@ class Runner:
         if pz > 1:
             self.say(f"[drain] {self.np} ranks as a {px} x {pz} X x Z grid (numerics.grid = "
                      f"{self.params['numerics'].get('grid', 'auto')!r})")
-        out = self._liggghts({"stage": 2, "restart_file": str(start.relative_to(self.dir)),
-                              "end_step": end_step, "n_stop": n_stop, "px": px, "pz": pz},
+        variables = {"stage": 2, "restart_file": str(start.relative_to(self.dir)),
+                     "end_step": end_step, "n_stop": n_stop, "px": px, "pz": pz}
+        if self.gentle:
+            variables["n_target"] = fill["atoms"]   # the count the gentle re-insertion holds
+        out = self._liggghts(variables,
                              f"log.drain.{s0}", total_steps=end_step, stage="drain", first_step=s0)
         self._thermo_file.close()
         if "SILO-DRAINED" not in out:
@@ -423,6 +428,8 @@ class Runner:
                         row[k] += off
                     if self._rows and row[0] <= self._rows[-1][0]:
                         continue  # first row of a chunk repeats the last of the previous one
+                    if self.gentle and row[0] % self.derived["thermo_every"] and row[0] not in (first_step, total_steps):
+                        continue  # the one-step run of a gentle insertion: off the thermo grid
                     self._check_row(row)
                     self._rows.append(row)
                     self._thermo_file.write(" ".join(f"{v:.10g}" for v in row) + "\n")
