@@ -9,7 +9,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from analysis.results import Result, quantity
-from model import calibrate
+from model import calibrate, inference
 
 FIT_RULE = (f"rows with Z >= z_min (default max(2 b, 10 D)), {calibrate.ROW_J_RANGE[0]:g} < J_max/Q "
             f"< {calibrate.ROW_J_RANGE[1]:g}, a bootstrap error, seen in >= "
@@ -59,6 +59,7 @@ class DeepVerdict(Result):
     Xmax_data: list = quantity()
     residual_data: list = quantity()
     residual_se_data: list = quantity(json="residual_se_data")
+    deep_inference: dict | None = quantity(optional=True)   # model.inference.deep_inference
     row_flux_over_meter: list | None = quantity(optional=True)
     rows_off_meter: int | None = quantity(optional=True)
     row_flux_over_meter_range: list | None = quantity(optional=True)
@@ -78,7 +79,7 @@ def deep_rows(deep, Q, b):
     return full & (Z > 0.5 * b) & calibrate.usable_current(j)
 
 
-def deep_verdict(deep, Q, L, b, D, z_min=None) -> DeepVerdict:
+def deep_verdict(deep, Q, L, b, D, z_min=None, n_blocks=None) -> DeepVerdict:
     """The weighted deep-flow fit (model.calibrate.fit_deep_flow) on the rows of fields.h5:
     solid-flux J_max/Q with its block-bootstrap error, rows above z_min (default
     model.calibrate.default_z_min(b, D)) seen in at least a quarter of the steady frames."""
@@ -100,7 +101,7 @@ def deep_verdict(deep, Q, L, b, D, z_min=None) -> DeepVerdict:
         # usable row from the top (never below b/2) and say so; those rows lie in the
         # orifice's near field, where (4.5) is not meant to hold
         usable = np.flatnonzero(np.isfinite(j) & np.isfinite(se) & (se > 0) & calibrate.usable_current(j)
-                                & (deep["Z"] > 0.5 * b)
+                                & inference.measured(j, se) & (deep["Z"] > 0.5 * b)
                                 & (np.asarray(deep.get("row_frames", np.ones_like(j))) >= calibrate.MIN_FRAME_SHARE))
         if len(usable) < 4:
             raise
@@ -131,6 +132,14 @@ def deep_verdict(deep, Q, L, b, D, z_min=None) -> DeepVerdict:
         Z_data=deep["Z"][rows].tolist(), Jmax_data=j[rows].tolist(),
         Jmax_se_data=deep["jmax_over_Q_se"][rows].tolist(), Xmax_data=(deep["Xmax"][rows] / L).tolist(),
         residual_data=o["residual"].tolist(), residual_se_data=o["residual_se"].tolist())
+    boot = deep.get("jmax_over_Q_boot")
+    if boot is not None and n_blocks:
+        # the same rows fitted with their bootstrap covariance (model.inference)
+        try:
+            out.deep_inference = inference.deep_inference(deep["Z"][rows], j[rows], np.asarray(boot)[rows],
+                                                          L, int(n_blocks))
+        except (ValueError, np.linalg.LinAlgError) as exc:
+            out.deep_inference = {"status": f"not fitted: {exc}"}
     if "Q_row_over_meter" in deep:
         r = deep["Q_row_over_meter"][rows]
         out.row_flux_over_meter = r.tolist()

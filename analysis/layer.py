@@ -15,10 +15,10 @@ from pathlib import Path
 import numpy as np
 
 from analysis import fields as fl
-from analysis import stationarity
+from analysis import layer_gate, stationarity
 from analysis.results import UNSET, Result, quantity
 from analysis.scoring import nrms
-from model import avalanche, scales
+from model import avalanche, scales, stats
 
 CALIBRATION_DIR = Path(__file__).resolve().parent.parent / "dem_cases" / "calibration"
 
@@ -29,18 +29,9 @@ LAYER_SPEED_SHARE = fl.LAYER_SPEED_SHARE
 SURFACE_PHI_SHARE = fl.SURFACE_PHI_SHARE
 
 
-# the no-tuning prediction matches when, in the mean over the stationary windows, the
-# model's surface angle is within this many degrees of the DEM's and its k_max within
-# this share of the DEM's
-PREDICTION_ANGLE_DEG = 1.5
-PREDICTION_KMAX_SHARE = 0.25
-
-
-def prediction_matches(angle_model_minus_dem_deg, kmax_model_over_dem) -> bool:
-    """The layer prediction's test: |mean angle difference| <= PREDICTION_ANGLE_DEG and
-    |mean k_max ratio - 1| <= PREDICTION_KMAX_SHARE."""
-    return bool(abs(angle_model_minus_dem_deg) <= PREDICTION_ANGLE_DEG
-                and abs(kmax_model_over_dem - 1) <= PREDICTION_KMAX_SHARE)
+# the no-tuning prediction matches when, in the mean over the verdict windows, the model's
+# surface angle and its k_max each lie within 2 s.e. of the DEM's (model.stats.consistent;
+# errors from the windows' blocks of frames): layer_verdict
 
 
 # the descent windows compared: the model's tilted line clear of the orifice by this many D
@@ -468,8 +459,8 @@ class Avalanche(Result):
                                                 fmt=".2f", default=UNSET)
     k_max_model_over_dem: float = quantity("k_max, model / DEM, mean over the windows", default=UNSET)
     depth_dem_over_model: float = quantity("layer depth, DEM / model, mean over the windows", default=UNSET)
-    prediction_matches: bool | None = quantity("the layer prediction matches (stationary windows)",
-                                               none="no verdict: no window is stationary", default=UNSET)
+    prediction_matches: bool | None = quantity("the layer prediction matches (verdict windows, 2 s.e.)",
+                                               none="no verdict: no gated, quasi-steady window", default=UNSET)
     Qhat: float = quantity("Q^ (2.35)", default=UNSET)
     h_a: float = quantity("depth scale h_a", "mm", 1e3, default=UNSET)
     S_a: float = quantity("slope scale S_a", fmt=".4f", default=UNSET)
@@ -480,14 +471,93 @@ class Avalanche(Result):
     H_windows: list = quantity(default=UNSET)
     layer_depth_over_D: float = quantity("layer depth in grains (mean h / D of the windows used)", fmt=".1f",
                                          default=UNSET)
+    gates: list = quantity(default=UNSET)                  # analysis.layer_gate per window
+    gated_windows: list = quantity(default=UNSET)
+    verdict_window_indices: list = quantity(default=UNSET)
+    residual_trends: dict = quantity(default=UNSET)
+    angle_model_minus_dem_se_deg: float = quantity(default=UNSET)
+    k_max_model_over_dem_se: float = quantity(default=UNSET)
+
+
+def layer_gates(F, wins, c0) -> list:
+    """analysis.layer_gate.window_gate for each descent window of fields.h5."""
+    deep = F["deep"]
+    measured_rows = np.isfinite(np.asarray(deep["W"], float)).any(axis=1)
+    ztop = float(np.asarray(deep["Z"])[measured_rows].max()) if measured_rows.any() else -np.inf
+    X, Zrel = F["surface"]["X"], F["surface"]["Zrel"]
+    return [layer_gate.window_gate(w, X, Zrel, ztop, c0, SURFACE_PHI_SHARE) for w in wins]
+
+
+def _peak(v, se):
+    v = np.asarray(v, float)
+    if not np.isfinite(v).any():
+        return float("nan"), float("nan")
+    i = int(np.nanargmax(v))
+    s = float(np.asarray(se, float)[i]) if se is not None else float("nan")
+    return float(v[i]), s
+
+
+def model_half_angles(m, d, H, L, D):
+    """The model's surface angle (deg) over the far half and the orifice half, from its free
+    surface z~(x) on the tilted line at alpha = atan(mu0), mapped to the silo frame."""
+    a = m.alpha
+    X = -L / 2 + d["x"] * math.cos(a) + d["z"] * math.sin(a)
+    Z = H - d["x"] * math.sin(a) + d["z"] * math.cos(a)
+    out = {}
+    for name, sel in (("far", X < -L / 2), ("orifice", X >= -L / 2)):
+        sel = sel & (X > -L + 2 * D) & (X < -2 * D)
+        out[name] = math.degrees(math.atan(-np.polyfit(X[sel], Z[sel], 1)[0])) if sel.sum() >= 3 else float("nan")
+    return out
+
+
+def forced_prediction(m, w, alpha_dem):
+    """The layer model driven by the DEM's own measured q(x) across the base of window ``w``
+    (a smooth fit through its stations, zero at both walls), instead of the kinematic deep
+    flow's: mean depth, k_max and surface angle at the DEM's stations."""
+    ell_dem = float(np.ptp(w["x"]))
+    xh = np.asarray(w["x"], float) / ell_dem
+    qfun = layer_gate.smooth_discharge(xh, np.asarray(w["q"], float) / m.Q,
+                                       np.asarray(w["q_se"], float) / m.Q if "q_se" in w else None)
+    grid = np.linspace(-0.5, 0.5, 201)
+    sol = m.solve_forced(grid, qfun(grid))
+    d = m.dimensional(sol)
+    xs = grid * m.ell
+    h = np.interp(xh * m.ell, xs, d["h"], left=0.0, right=0.0)
+    return {"depth_mean_model_dem_q": float(np.mean(h)), "k_max_model_dem_q": float(np.max(d["k"])),
+            "angle_model_dem_q_deg": math.degrees(model_surface_angle(m, d)),
+            "q_max_dem_q_fit": float(np.max(qfun(grid)) * m.Q)}
+
+
+def verdict_windows(drawdown, residuals, steady) -> tuple[list[int], dict]:
+    """Among the windows flagged ``steady`` (gated, quasi-steady), the verdict windows: the
+    latest stretch over which no DEM - model residual trends against the drawdown beyond
+    2 s.e. (the earliest window dropped while one does, down to 3 windows). Returns their
+    indices and the trend test of the final stretch."""
+    idx = [i for i, ok in enumerate(steady) if ok]
+    while True:
+        sub = {k: [v[i] for i in idx] for k, v in residuals.items()}
+        trends = layer_gate.residual_trends([drawdown[i] for i in idx], sub)
+        if not any(t["significant"] for t in trends.values()) or len(idx) <= 3:
+            break
+        idx = idx[1:]
+    if any(t["significant"] for t in trends.values()):
+        return [], trends
+    return idx, trends
 
 
 def layer_verdict(case, F, K, Q, B, D, L, c0) -> dict:
     """The layer's comparison for one run: the fit.json keys ``surface_angle_deg``,
     ``surface_angle_deg_windows`` and ``avalanche`` (an Avalanche) always, and
     ``layer_rheology``, ``window_stationarity`` and ``layer_momentum`` where the run has an
-    avalanching layer, each as its JSON. The verdicts use the windows from which every
-    tested quantity has settled (window_stationarity); none settled gives no verdict."""
+    avalanching layer, each as its JSON.
+
+    Every window is first gated (analysis.layer_gate.window_gate: a layer exists there);
+    means, fits and closures use gated windows only. Each gated window gets the model's
+    prediction (driven by the kinematic deep flow, and by the DEM's own q across the base),
+    its DEM - model residuals with their block errors, and its unsteadiness ratio. The
+    verdict windows are the gated, quasi-steady ones whose residuals show no trend
+    (verdict_windows); none gives no verdict. The raw quantities' trends
+    (window_stationarity) are reported as numbers, not used as a gate."""
     p = case["params"]
     c = p["contact"]
     out = {}
@@ -495,103 +565,146 @@ def layer_verdict(case, F, K, Q, B, D, L, c0) -> dict:
     alphas = [float(w["attrs"]["alpha"]) for w in wins if np.isfinite(w["attrs"]["alpha"])]
     out["surface_angle_deg"] = float(np.degrees(np.mean(alphas))) if alphas else float("nan")
     out["surface_angle_deg_windows"] = [float(np.degrees(a)) for a in alphas]
-    if p["drain"].get("recirculate"):
-        # grains re-inserted above the surface feed the layer from above: not the paper's layer
+    dr = p["drain"]
+    if dr.get("recirculate") and dr.get("reinsert", "rain") == "rain":
+        # grains re-inserted above the surface rain onto the layer: not the paper's layer
         out["avalanche"] = Avalanche(status="recirculating drain: the re-inserted grains rain onto the "
                                             "layer, so it is not compared (deep flow only)").to_json()
         return out
     if not wins or not alphas:
         out["avalanche"] = Avalanche(status="no descent window with a layer profile").to_json()
         return out
-    if out["surface_angle_deg"] < 5.0:
-        # a flat surface (deep silo, H^ >~ 1: uniform drawdown) has no avalanching layer
-        out["avalanche"] = Avalanche(status=f"surface nearly flat ({out['surface_angle_deg']:.1f} deg): "
-                                            "no avalanching layer to compare").to_json()
+    X, Zrel = F["surface"]["X"], F["surface"]["Zrel"]
+    gates = layer_gates(F, wins, c0)
+    unst = layer_gate.unsteadiness(wins, X, Zrel, D)
+    gated = [w for w, g in zip(wins, gates) if g.has_layer]
+    table = [{"window": i, "H": float(w["attrs"]["H"]), **g.to_json(), "unsteadiness": u}
+             for i, (w, g, u) in enumerate(zip(wins, gates, unst))]
+    av = Avalanche(gates=table, gated_windows=[i for i, g in enumerate(gates) if g.has_layer])
+    if not gated:
+        av.status = "no descent window has a layer (analysis.layer_gate): no comparison"
+        av.windows_used = 0
+        out["avalanche"] = av.to_json()
         return out
+    g_alpha = [float(w["attrs"]["alpha"]) for w in gated]
     mu_w = c["wall_friction"]
-    mu0 = math.tan(math.radians(out["surface_angle_deg"]))
+    mu0 = math.tan(float(np.mean(g_alpha)))
     alpha = math.atan(mu0)
-    cand = [w for w in wins if window_applies(float(w["attrs"]["H"]), L, alpha, D)]
-    stat = stationary_windows([float(w["attrs"]["alpha"]) for w in cand])
-    av = Avalanche(mu_w=mu_w, mu_w_source="case contact.wall_friction",
-                   mu0=mu0, mu0_source="tan(measured surface angle)", stationarity=stat)
+    av.mu_w, av.mu_w_source = mu_w, "case contact.wall_friction"
+    av.mu0, av.mu0_source = mu0, "tan(mean surface angle of the gated windows)"
+    cand_i = [i for i, w in enumerate(wins) if gates[i].has_layer
+              and window_applies(float(w["attrs"]["H"]), L, alpha, D)]
+    cand = [wins[i] for i in cand_i]
+    av.stationarity = stationary_windows([float(w["attrs"]["alpha"]) for w in cand])
     if not cand:
-        av.status = "every window too close to the orifice for the tilted line"
+        av.status = "every gated window too close to the orifice for the tilted line"
         av.windows_used = 0
         out["avalanche"] = av.to_json()
         return out
     cal, cal_path = calibration_for_case(case)
-    rheo = layer_rheology(F, p["grains"]["density"], D, L, c0, cal)
+    rheo = layer_rheology({**F, "surface": {**{k: v for k, v in F["surface"].items()
+                                              if not k.startswith("window_")},
+                                           **{f"window_{i:02d}": wins[i] for i in cand_i}}},
+                          p["grains"]["density"], D, L, c0, cal)
     out["layer_rheology"] = rheo.to_json() if rheo is not None else None
     mu0_model = cal["mu0"] if cal else mu0
     mu_w_model = calibrated_mu_w(cal, B / D)[0] if cal and "mu_w" in cal else mu_w
-    # every quantity a verdict rests on, tested for a trend across the windows; the
-    # verdicts use the windows from which all of them have settled
     rho_s = p["grains"]["density"]
     lm_all = layer_momentum(F, cand, rho_s, B, L, D, mu_w_model, mu0_model)
     settled = window_stationarity(F, cand, lm_all, L, D)
     out["window_stationarity"] = settled.to_json()
-    first = settled.verdict_from
-    use = cand if first is None else cand[first:]
-    av.windows_used = len(use)
-    av.verdict_windows = "all (none stationary: no verdict)" if first is None else f"from window {first}"
-    lm = layer_momentum(F, use, rho_s, B, L, D, mu_w_model, mu0_model)
-    if lm is not None:
-        lm.closure_verdict = lm.largest_gap if first is not None else None
-    out["layer_momentum"] = lm.to_json() if lm is not None else None
     if cal:
-        # the calibrated rheology: the avalanche is then a prediction; chi and mu_w fitted
-        # (with the calibrated mu0) are a check of the closures, not used by the curves
         av.mu0, av.mu0_source, av.chi, av.chi_source = cal["mu0"], cal_path, cal["chi"], cal_path
         av.chi_predicted, av.chi_predicted_se, av.mu0_fitted = cal["chi"], cal.get("chi_se"), mu0
         if "mu_w" in cal:
             mw, where = calibrated_mu_w(cal, B / D)
             av.mu_w, av.mu_w_source = mw, f"{cal_path} ({where})"
-        fitted = fit_chi(L, K, Q, B, D, av.mu_w, av.mu0, use)
-        av.chi_fitted, av.closure_fit = fitted["chi"], fitted
-    else:
-        fitted = fit_chi(L, K, Q, B, D, mu_w, mu0, use)
-        # the curves need values: at a bound, the bound's (and the sources say so)
+    m_fit = None
+    if not cal:
+        fitted = fit_chi(L, K, Q, B, D, mu_w, mu0, cand)
         av.chi, av.mu_w, av.closure_fit = fitted["chi_optimum"], fitted["mu_w_optimum"], fitted
         av.chi_fitted = fitted["chi"]
-        av.chi_source = "fitted with mu_w to h(x) and the surface angle (no calibration)"
-        av.mu_w_source = "fitted with chi to h(x) and the surface angle (no calibration)"
+        av.chi_source = "fitted with mu_w to h(x) and the surface angle of the gated windows (no calibration)"
+        av.mu_w_source = "fitted with chi to h(x) and the surface angle of the gated windows (no calibration)"
     m = layer_model(L, K, Q, B, D, av.mu_w, av.mu0, av.chi)
-    qm, km, qd, kd, per = [], [], [], [], []
-    for w in use:
+    H0 = float(np.asarray(F["timeseries"]["H"])[0])
+    per, resid = [], {"angle_far_deg": [], "angle_orifice_deg": [], "depth_ratio": [],
+                      "q_max_ratio": [], "k_max_ratio": []}
+    for i, w in zip(cand_i, cand):
         q_, k_, dm = model_profiles(m, w)
-        qm.append(q_)
-        km.append(k_)
-        qd.append(w["q"])
-        kd.append(w["k"])
-        # the two numbers the layer prediction is judged by, per window: the surface angle
-        # and the peak of k(x), model (no fitted parameter when calibrated) against DEM
-        k_dem = float(np.nanmax(w["k"])) if np.any(np.isfinite(w["k"])) else float("nan")
-        # and the layer's mean depth over the DEM stations (model at the same stations)
+        Hw = float(w["attrs"]["H"])
+        ang, ang_se = layer_gate.surface_angle_se(X, w["Zs"], w.get("Zs_se"), 2 * D)
+        halves = layer_gate.half_angles(X, w["Zs"], w.get("Zs_se"), 2 * D)
+        mh = model_half_angles(m, dm, Hw, L, D)
+        k_dem, k_se = _peak(w["k"], w.get("k_se"))
+        q_dem, q_se = _peak(w["q"], w.get("q_se"))
         h_mod = np.interp(w["x"], dm["x"], dm["h"], left=0.0, right=0.0)
-        per.append({"H": float(w["attrs"]["H"]), "angle_dem_deg": math.degrees(float(w["attrs"]["alpha"])),
-                    "angle_model_deg": math.degrees(model_surface_angle(m, dm)),
-                    "k_max_dem": k_dem, "k_max_model": float(np.nanmax(k_)),
-                    "depth_mean_dem": float(np.nanmean(w["h"])), "depth_mean_model": float(np.mean(h_mod))})
-    dang = np.array([x["angle_model_deg"] - x["angle_dem_deg"] for x in per])
-    kr = np.array([x["k_max_model"] / x["k_max_dem"] for x in per])
+        h_dem = float(np.nanmean(w["h"]))
+        h_se = float(np.nanmean(w["h_se"])) if "h_se" in w else float("nan")
+        row = {"window": i, "H": Hw, "Hhat": Hw * B / L ** 2, "drawdown_L": (H0 - Hw) / L,
+               "angle_dem_deg": math.degrees(float(w["attrs"]["alpha"])), "angle_dem_se_deg": ang_se,
+               "angle_model_deg": math.degrees(model_surface_angle(m, dm)),
+               "angle_far_dem_deg": halves["far"][0], "angle_far_dem_se_deg": halves["far"][1],
+               "angle_orifice_dem_deg": halves["orifice"][0], "angle_orifice_dem_se_deg": halves["orifice"][1],
+               "angle_far_model_deg": mh["far"], "angle_orifice_model_deg": mh["orifice"],
+               "k_max_dem": k_dem, "k_max_dem_se": k_se, "k_max_model": float(np.nanmax(k_)),
+               "q_max_dem": q_dem, "q_max_dem_se": q_se, "q_max_model": float(np.nanmax(q_)),
+               "depth_mean_dem": h_dem, "depth_mean_dem_se": h_se, "depth_mean_model": float(np.mean(h_mod)),
+               "h_over_L": h_dem / L, "h_over_B": h_dem / B,
+               "unsteadiness_ratio": unst[i].get("ratio"), "unsteadiness_ratio_se": unst[i].get("ratio_se"),
+               "quasi_steady": layer_gate.quasi_steady(unst[i])}
+        try:
+            row.update(forced_prediction(m, w, float(w["attrs"]["alpha"])))
+        except (ValueError, np.linalg.LinAlgError) as exc:
+            row["forced_prediction"] = f"not solved: {exc}"
+        per.append(row)
+        resid["angle_far_deg"].append((halves["far"][0] - mh["far"], halves["far"][1]))
+        resid["angle_orifice_deg"].append((halves["orifice"][0] - mh["orifice"], halves["orifice"][1]))
+        dmod = row["depth_mean_model"]
+        resid["depth_ratio"].append((h_dem / dmod if dmod > 0 else float("nan"), h_se / dmod if dmod > 0 else float("nan")))
+        resid["q_max_ratio"].append((q_dem / row["q_max_model"], q_se / row["q_max_model"]))
+        resid["k_max_ratio"].append((k_dem / row["k_max_model"], k_se / row["k_max_model"]))
+    dd = [r["drawdown_L"] for r in per]
+    vidx, trends = verdict_windows(dd, resid, [r["quasi_steady"] for r in per])
+    av.residual_trends = trends
     av.per_window = per
+    use = [cand[i] for i in vidx] if vidx else cand
+    av.windows_used = len(use)
+    av.verdict_windows = ("none: no gated window is quasi-steady with trend-free residuals (no verdict)"
+                          if not vidx else "windows " + ", ".join(str(cand_i[i]) for i in vidx))
+    av.verdict_window_indices = [cand_i[i] for i in vidx]
+    lm = layer_momentum(F, use, rho_s, B, L, D, mu_w_model, mu0_model)
+    if lm is not None:
+        lm.closure_verdict = lm.largest_gap if vidx else None
+    out["layer_momentum"] = lm.to_json() if lm is not None else None
+    if cal:
+        fitted = fit_chi(L, K, Q, B, D, av.mu_w, av.mu0, use)
+        av.chi_fitted, av.closure_fit = fitted["chi"], fitted
+    sel = [per[i] for i in vidx] if vidx else per
+    dang = np.array([x["angle_model_deg"] - x["angle_dem_deg"] for x in sel])
+    dang_se = np.array([x["angle_dem_se_deg"] for x in sel])
+    kr = np.array([x["k_max_model"] / x["k_max_dem"] for x in sel])
+    kr_se = np.array([x["k_max_model"] * x["k_max_dem_se"] / x["k_max_dem"] ** 2 for x in sel])
     av.angle_model_minus_dem_deg = float(np.nanmean(dang))
+    av.angle_model_minus_dem_se_deg = float(np.sqrt(np.nansum(dang_se ** 2)) / max(np.isfinite(dang_se).sum(), 1))
     av.k_max_model_over_dem = float(np.nanmean(kr))
-    # the DEM layer's mean depth over the model's, per window (mean over the windows)
+    av.k_max_model_over_dem_se = float(np.sqrt(np.nansum(kr_se ** 2)) / max(np.isfinite(kr_se).sum(), 1))
     av.depth_dem_over_model = float(np.nanmean([x["depth_mean_dem"] / x["depth_mean_model"]
-                                                if x["depth_mean_model"] > 0 else np.nan for x in per]))
-    # over stationary windows only (None: no window is stationary, so no verdict)
-    av.prediction_matches = prediction_matches(np.nanmean(dang), np.nanmean(kr)) if first is not None else None
+                                                if x["depth_mean_model"] > 0 else np.nan for x in sel]))
+    # over the verdict windows only (None: none, so no verdict): the model's angle and
+    # k_max each within 2 s.e. of the DEM's, errors from the windows' blocks
+    av.prediction_matches = (bool(stats.consistent(av.angle_model_minus_dem_deg, 0.0, av.angle_model_minus_dem_se_deg)
+                                  and stats.consistent(av.k_max_model_over_dem, 1.0, av.k_max_model_over_dem_se))
+                             if vidx else None)
     av.Qhat, av.h_a, av.S_a = m.Qhat, m.h_a, m.S_a
     av.I_max = scales.max_inertia_number(Q, B, D, av.mu_w, av.mu0, av.chi, c0)
-    av.nrms_q = nrms(np.concatenate(qm), np.concatenate(qd))
-    av.nrms_k = nrms(np.concatenate(km), np.concatenate(kd))
-    # the DEM q from the total downslope flux over the layer (no deep flow subtracted)
+    qm = [model_profiles(m, w)[0] for w in use]
+    km = [model_profiles(m, w)[1] for w in use]
+    av.nrms_q = nrms(np.concatenate(qm), np.concatenate([w["q"] for w in use]))
+    av.nrms_k = nrms(np.concatenate(km), np.concatenate([w["k"] for w in use]))
     av.nrms_q_flux = (nrms(np.concatenate(qm), np.concatenate([w["q_flux"] for w in use]))
                       if all("q_flux" in w for w in use) else float("nan"))
     av.H_windows = [float(w["attrs"]["H"]) for w in use]
-    # grains across the layer: the measured mean depth of the windows used, in D
     av.layer_depth_over_D = float(np.nanmean(np.concatenate([w["h"] for w in use]))) / D
     av.status = "ok"
     out["avalanche"] = av.to_json()

@@ -45,3 +45,24 @@ def require_writable(folder):
             pass
     except OSError as exc:
         raise PermissionError(exc.errno, f"cannot write in {folder} ({exc.strerror})", str(folder)) from None
+
+
+def plain(obj):
+    """``obj`` with numpy scalars and arrays as Python numbers and lists, and every
+    non-finite float (NaN, +-Infinity, which strict JSON has no word for) as None."""
+    import math
+    if isinstance(obj, dict):
+        return {str(k): plain(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [plain(v) for v in obj]
+    if hasattr(obj, "tolist") and not isinstance(obj, (str, bytes)):   # numpy array or scalar
+        return plain(obj.tolist())
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    return obj
+
+
+def strict_json(obj, **kw) -> str:
+    """Strict JSON text of ``obj`` (plain(): no NaN or Infinity tokens; they become null)."""
+    import json
+    return json.dumps(plain(obj), allow_nan=False, **kw)

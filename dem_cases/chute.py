@@ -34,6 +34,7 @@ from pathlib import Path
 import numpy as np
 
 from .case import C_ESTIMATE, DUMP_COLUMNS, CaseError, load_case
+from .atomic import strict_json
 from .render import TEMPLATE, WALL_FORCE_VARIABLES, atomic_write, next_prime, render_template
 from .run import RunError, liggghts_command
 
@@ -252,7 +253,7 @@ def render_chute(info: dict, theta: float, run_dir, gap: float | None = None) ->
             "timestep": dt, "density": p["grains"]["density"], "material": material(case),
             "material_from": c["material_from"], "gap_D": gap,
             "columns": CHUTE_COLUMNS + (WALL_COLUMNS if gap else [])}
-    atomic_write(run_dir / "chute.json", json.dumps(meta, indent=2))
+    atomic_write(run_dir / "chute.json", strict_json(meta, indent=2))
     return run_dir / "in.chute"
 
 
@@ -306,7 +307,7 @@ def render_shear(info: dict, inertia: float, run_dir) -> Path:
     meta = {"inertia_target": inertia, "pressure": float(sh["pressure"]), "shear_rate": gdot, "D": D,
             "Lx": Lx, "Ly": Ly, "zbase": zbase, "n_grains": n, "timestep": dt, "density": rho,
             "material": material(case), "material_from": c["material_from"], "columns": SHEAR_COLUMNS}
-    atomic_write(run_dir / "shear.json", json.dumps(meta, indent=2))
+    atomic_write(run_dir / "shear.json", strict_json(meta, indent=2))
     return run_dir / "in.shear"
 
 
@@ -346,7 +347,7 @@ def render_wallslide(info: dict, run_dir, theta: float = 20.0) -> Path:
     run_dir.mkdir(parents=True, exist_ok=True)
     atomic_write(run_dir / "in.wallslide",
                  render_template(CHUTE_TEMPLATE.with_name("in.wallslide.tmpl").read_text(), values))
-    atomic_write(run_dir / "wallslide.json", json.dumps({"theta_deg": theta}))
+    atomic_write(run_dir / "wallslide.json", strict_json({"theta_deg": theta}))
     return run_dir / "in.wallslide"
 
 
@@ -417,7 +418,7 @@ def run_chute(run_dir, np_=1, quiet=False) -> Path:
     meta = json.loads((run_dir / f"{kind}.json").read_text())
     # the wall time lives with the completion record (re-rendering rewrites <kind>.json)
     rec = {"deck_sha": deck_sha(run_dir / f"in.{kind}"), "wall_time": time.time() - t0}
-    atomic_write(done, json.dumps(rec, indent=2))
+    atomic_write(done, strict_json(rec, indent=2))
     if not quiet:
         what = (f"I = {meta['inertia_target']:g}" if kind == "shear" else
                 f"theta = {meta['theta_deg']:.1f} deg" + (f", gap {meta['gap_D']:g} D" if meta.get("gap_D") else ""))

@@ -16,7 +16,7 @@ import json
 import subprocess
 from pathlib import Path
 
-from .atomic import atomic_write
+from .atomic import atomic_write, strict_json
 
 PHYSICS_STAMP = "physics.sha"
 MANIFEST = "dumps/manifest.json"
@@ -118,7 +118,7 @@ def write_manifest(run_dir, dumps) -> Path:
            "harness_version": harness_version(),
            "dumps": {Path(p).name: file_sha256(p) for p in sorted(dumps)}}
     path = run_dir / MANIFEST
-    atomic_write(path, json.dumps(man, indent=1))
+    atomic_write(path, strict_json(man, indent=1))
     return path
 
 

@@ -34,7 +34,7 @@ import numpy as np
 
 from .case import (CaseError, bulk_solid_fraction, processor_grid, recirculated_drawdown,
                    steady_rows, surface_height, surface_height_from_count)
-from .atomic import atomic_path, atomic_write
+from .atomic import atomic_path, atomic_write, strict_json
 from .provenance import MANIFEST, PHYSICS_STAMP, extends, physics_hash, run_controls, write_manifest
 
 THERMO_COLS = ["step", "time", "atoms", "ke", "rke", "meter_mass", "meter_count",
@@ -272,7 +272,7 @@ class Runner:
         pos = np.column_stack([x, fr["y"], z])
         info = {"step": step, "time": t, "atoms": atoms, "fill_height": H, "solid_fraction": phi,
                 "max_overlap_over_D": max_overlap(pos, r) / D, "wall_time": time.time() - t0}
-        atomic_write(self.dir / "fill.json", json.dumps(info, indent=2))
+        atomic_write(self.dir / "fill.json", strict_json(info, indent=2))
         self.say(f"[fill] done: {atoms} grains, H = {H * 1e3:.1f} mm, solid fraction {phi:.3f}, "
                  f"largest overlap {info['max_overlap_over_D'] * 100:.2f} % of D, "
                  f"{info['wall_time']:.0f} s")
@@ -367,7 +367,7 @@ class Runner:
                 "max_overlap_over_D_settled": fill["max_overlap_over_D"]}
         if self.params["drain"].get("recirculate"):
             info["recirculation"] = recirculation_summary(self.params, rows)
-        atomic_write(self.dir / "run.json", json.dumps(info, indent=2))
+        atomic_write(self.dir / "run.json", strict_json(info, indent=2))
         write_manifest(self.dir, (self.dir / "dumps").glob("dump.*.bin"))
         atomic_write(self.dir / "dumps.done", "complete\n")
         self.say(f"[drain] done: {int(rows[-1, 6] + rows[-1, 8])} grains metered, "
@@ -556,7 +556,7 @@ class Runner:
             fill = json.loads((self.dir / "fill.json").read_text())
             mdot, r2, win = outflow_checks(self.params, self.derived, fill, np.loadtxt(self.dir / "outflow.txt", ndmin=2))
             info.update(outflow_rate_kg_s=mdot, outflow_linearity_R2=r2, steady_window_s=win)
-            atomic_write(self.dir / "run.json", json.dumps(info, indent=2))
+            atomic_write(self.dir / "run.json", strict_json(info, indent=2))
             if not (self.dir / MANIFEST).is_file():   # a run of an older harness version
                 write_manifest(self.dir, (self.dir / "dumps").glob("dump.*.bin"))
             os.utime(self.dir / "dumps.done")

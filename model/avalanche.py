@@ -252,6 +252,14 @@ class AvalancheModel:
         q, dq = basal_discharge(xhat, H, self.L, self.K, self.alpha)
         return solve_layer(xhat, q, self.Qhat, dqhat=dq)
 
+    def solve_forced(self, xhat, qhat) -> LayerSolution:
+        """The layer driven by a given basal discharge q^(x^) (e.g. the DEM's measured q
+        across the base) instead of the kinematic deep flow's: the layer's own dynamics
+        and closures on that forcing. q^ is taken >= 0 and 0 at both walls."""
+        x = np.asarray(xhat, float)
+        q = np.maximum(np.asarray(qhat, float), 0.0)
+        return solve_layer(x, q, self.Qhat)
+
     def dimensional(self, sol: LayerSolution) -> dict:
         """x (m), h (m), q (m^2/s), u-bar (m/s), k = (77/96) q^2 / h (m^3/s^2), z~ (m)."""
         x = sol.xhat * self.ell

@@ -301,21 +301,19 @@ def compare_estimators(Z, j, j_se, L, boot=None, se_factor=1.0, virtual=None) ->
         v = _scale_errors(fit_rows(Z[m], j[m], s[m], L, virtual_origin=True, boot=sub(m)), se_factor)
         d, d_se = o["K"] - v["K"], float(np.hypot(o["K_se"], v["K_se"]))
         # a line through the origin fitted to x = kappa (y - y0) has the slope
-        # kappa (1 - y0 sum(w y) / sum(w y^2)): the offset the origin fit must show if the
-        # virtual origin is the whole difference
+        # kappa (1 - y0 sum(w y) / sum(w y^2)): the ratio the offset alone gives. That the
+        # two fits obey it is an identity of weighted least squares (true for any rows), so
+        # it is reported as a number, never as a check
         x, dx = _F_inverse_and_slope(j[m])
         w = 1.0 / (np.abs(dx) * s[m]) ** 2
         ratio = 1.0 - v["Z0"] * float(np.sum(w * Z[m]) / np.sum(w * Z[m] ** 2))
-        offset_left = o["K"] - v["K"] * ratio
         out[name] = {"Z_range": [float(Z[m].min()), float(Z[m].max())], "rows": int(m.sum()),
                      "K_origin": o["K"], "K_origin_se": o["K_se"], "K_origin_chi2_dof": o["chi2_dof"],
                      "K_virtual_origin": v["K"], "K_virtual_origin_se": v["K_se"],
                      "Z0": v["Z0"], "Z0_se": v["Z0_se"], "K_virtual_origin_chi2_dof": v["chi2_dof"],
                      "difference": float(d), "difference_se": d_se,
                      "agree": bool(abs(d) <= 2 * d_se),
-                     "origin_over_virtual_expected": float(ratio),
-                     "difference_beyond_offset": float(offset_left),
-                     "offset_explains_difference": bool(abs(offset_left) <= 2 * d_se)}
+                     "origin_over_virtual_expected": float(ratio)}
     up, low = out["upper"], out["lower"]
     out["estimators_agree_upper"] = None if up is None else up["agree"]
     if up is not None and low is not None:
@@ -338,14 +336,15 @@ def _scale_errors(fit, factor):
 def fit_deep_flow(Z, j, j_se, L, z_min, min_frames=None, row_frames=None, boot=None,
                   se_factor=1.0) -> dict:
     """The deep-flow verdict of one run: the rows used (Z >= z_min, finite errors,
-    j inside ROW_J_RANGE, and seen in at least ``min_frames`` of the steady frames when
+    j inside ROW_J_RANGE and at least MEASURED_SIGMAS errors above zero, and seen in at least ``min_frames`` of the steady frames when
     given), K through the origin and with a virtual origin, K from the lower and the upper
     half of the rows, the local K(Z), and whether the halves agree (within 2 combined
     standard errors) and the residuals show a trend (beyond 2 standard errors). ``boot``
     (rows x resamples, all rows): the bootstrap resamples of j, see fit_rows. ``se_factor``
     multiplies every K error (INSTRUMENT_SE_FACTOR for coarse-grained rows)."""
     Z, j, s = (np.asarray(a, float) for a in (Z, j, j_se))
-    ok = (Z >= z_min) & np.isfinite(j) & np.isfinite(s) & (s > 0) & usable_current(j)
+    # rows whose current is not measured (j < MEASURED_SIGMAS j_se) are not data
+    ok = (Z >= z_min) & np.isfinite(j) & np.isfinite(s) & (s > 0) & usable_current(j) & (j >= MEASURED_SIGMAS * s)
     if row_frames is not None and min_frames is not None:
         ok &= np.asarray(row_frames, float) >= min_frames
     n = int(ok.sum())

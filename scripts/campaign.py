@@ -367,8 +367,7 @@ def campaign_verdicts(fits) -> list[str]:
             u = e["upper"]
             out.append(f"{f['case']}: over its upper rows K = {u['K_origin'] * 1e3:.2f} ± {u['K_origin_se'] * 1e3:.2f} mm "
                        f"through the origin and {u['K_virtual_origin'] * 1e3:.2f} ± {u['K_virtual_origin_se'] * 1e3:.2f} mm "
-                       f"with a virtual origin (lambda {u['K_virtual_origin'] / f['B']:.3f}); the offset Z0 "
-                       + ("explains" if u["offset_explains_difference"] else "does not explain") + " the difference.")
+                       f"with a virtual origin (lambda {u['K_virtual_origin'] / f['B']:.3f}).")
     ws = [f.get("window_stationarity") for f in fits if f.get("window_stationarity")]
     none = sum(w["verdict_from"] is None for w in ws)
     out.append(f"Layer: {none} of {len(ws)} runs with descent windows have no stationary window within the "

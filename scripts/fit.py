@@ -38,7 +38,7 @@ def fit_run(run_dir, z_min=None) -> dict:
     Q = float(at["Q"])
     c0 = float(at["c0"])
     try:
-        verdict = deep_verdict(deep, Q, L, b, D, z_min)
+        verdict = deep_verdict(deep, Q, L, b, D, z_min, n_blocks=at.get("bootstrap_blocks"))
     except ValueError as exc:
         raise ValueError(f"{run_dir}: {exc}") from None
     Z, X = deep["Z"], deep["Xhalf"]

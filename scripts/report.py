@@ -26,11 +26,11 @@ from scripts.silo_io import (atomic_json, command_line, load_fit, load_json_outp
                               replace_dir, save_figure)
 
 from analysis.deep_flow import DeepVerdict  # noqa: E402
-from analysis.layer import (PREDICTION_ANGLE_DEG, PREDICTION_KMAX_SHARE, Avalanche, layer_cells,  # noqa: E402
+from analysis.layer import (Avalanche, layer_cells,  # noqa: E402
                             wall_slip_speed, windows)
 
 from model import avalanche, calibrate, kinematic  # noqa: E402
-from analysis import fields as afields, stationarity  # noqa: E402
+from analysis import fields as afields, layer_gate, stationarity  # noqa: E402
 
 plt.rcParams.update({"figure.dpi": 110, "font.size": 9, "axes.grid": True, "grid.alpha": 0.3})
 
@@ -110,46 +110,65 @@ def fig_layer_momentum(fit, out):
     save_figure(fig, out)
 
 
-def fig_window_stationarity(fit, out):
-    """Each descent-window quantity of the stationarity test against the drawdown (in L):
-    the window values, the line through all of them (its slope and standard error in the
-    legend; solid when the slope is beyond the trend threshold), and, where the quantity
-    settles, the window it settles at (dotted) with the settled mean and its standard error
-    (band)."""
-    ws = fit["window_stationarity"]
-    dd = np.asarray(ws["drawdown_L"], float)
-    qs = ws["quantities"]
-    n = len(qs)
-    ncol = min(4, n)
-    nrow = -(-n // ncol)
-    fig, axes = plt.subplots(nrow, ncol, figsize=(2.8 * ncol, 2.5 * nrow), layout="constrained", squeeze=False)
-    scale = {"k_max": (1e6, " (10^-6 m^3/s^2)")}
-    for ax, (key, q) in zip(axes.flat, qs.items()):
-        f, unit = scale.get(key, (1.0, ""))
-        y = np.asarray(q["values"], float) * f
-        ok = np.isfinite(y)
-        ax.plot(dd, y, "o", ms=4, color="k")
-        t = q["trend"]
-        if np.isfinite(t["slope"]) and ok.sum() >= 2:
-            xm = dd[ok].mean()
-            xl = np.array([dd[ok].min(), dd[ok].max()])
-            ax.plot(xl, (t["mean"] + t["slope"] * (xl - xm)) * f, "-" if t["significant"] else "--",
-                    color="tab:red" if t["significant"] else "0.5", lw=1,
-                    label=f"slope {t['slope'] * f:+.3g} +- {t['slope_se'] * f:.2g} per L")
-        if q["settles_at_drawdown_L"] is not None:
-            x0 = q["settles_at_drawdown_L"]
-            ax.axvline(x0, color="tab:green", ls=":", lw=1.2, label=f"settles at {x0:.2f} L")
-            m, se = q["mean_settled"] * f, (q["mean_settled_se"] or 0.0) * f
-            ax.fill_between([x0, dd[-1]], m - se, m + se, color="tab:green", alpha=0.2)
-        ax.set_title(stationarity.WINDOW_QUANTITY_NAMES.get(key, key) + unit, fontsize=8)
-        ax.set_xlabel("drawdown (L)", fontsize=8)
-        ax.tick_params(labelsize=7)
-        ax.legend(fontsize=6, loc="best")
-    for ax in list(axes.flat)[n:]:
-        ax.set_visible(False)
-    vf = ws["verdict_from"]
-    fig.suptitle("Descent windows: " + ("no window from which every quantity has settled" if vf is None else
-                                        f"every quantity settled from window {vf} ({dd[vf]:.2f} L)"), fontsize=9)
+def _num(v):
+    """A fit.json number: null (not measured) as NaN."""
+    return float("nan") if v is None else float(v)
+
+
+def fig_layer_verdict(fit, out):
+    """The layer's verdict windows: for every descent window against the drawdown (in L),
+    the unsteadiness ratio (the term the quasi-steady model drops over the subsidence that
+    drives the layer) with its error and the threshold, and the DEM - model residuals of the
+    compared windows (surface angle of each half, depth, q_max and k_max ratios) with their
+    block errors. Windows without a layer (the gate) are drawn hollow and grey, verdict
+    windows filled."""
+    av = fit["avalanche"]
+    gates = av.get("gates") or []
+    per = {r["window"]: r for r in av.get("per_window") or []}
+    verdict = set(av.get("verdict_window_indices") or [])
+    H0 = max((g["H"] for g in gates), default=0.0)
+    L = fit["L"]
+    fig, axes = plt.subplots(1, 3, figsize=(12, 3.4), layout="constrained")
+    ax = axes[0]
+    for g in gates:
+        u = g.get("unsteadiness") or {}
+        x = (H0 - g["H"]) / L
+        r, se = _num(u.get("ratio")), _num(u.get("ratio_se"))
+        style = dict(color="k", mfc="k") if g["window"] in verdict else (
+            dict(color="tab:blue", mfc="tab:blue") if g["has_layer"] else dict(color="0.6", mfc="none"))
+        ax.errorbar([x], [r], yerr=[0 if not np.isfinite(se) else se], fmt="o", ms=5, capsize=2, **style)
+    ax.axhline(layer_gate.QUASI_STEADY_MAX, color="tab:red", ls="--", lw=1,
+               label=f"quasi-steady below {layer_gate.QUASI_STEADY_MAX:g}")
+    ax.set_yscale("log")
+    ax.set_xlabel("drawdown since the opening (L)")
+    ax.set_ylabel("rms dZs/dt / rms (W - W-bar)")
+    ax.set_title("unsteadiness (hollow: no layer; blue: layer; black: verdict)", fontsize=8)
+    ax.legend(fontsize=7, loc="upper right")
+    ax = axes[1]
+    for key, lab, col in (("far", "far half", "tab:blue"), ("orifice", "orifice half", "tab:orange")):
+        xs = [r["drawdown_L"] for r in per.values()]
+        ys = [_num(r[f"angle_{key}_dem_deg"]) - _num(r[f"angle_{key}_model_deg"]) for r in per.values()]
+        es = [_num(r[f"angle_{key}_dem_se_deg"]) for r in per.values()]
+        ax.errorbar(xs, ys, yerr=np.nan_to_num(es), fmt="o-", ms=4, capsize=2, color=col, label=lab)
+    ax.axhline(0, color="0.5", lw=0.8)
+    ax.set_xlabel("drawdown since the opening (L)")
+    ax.set_ylabel("surface angle, DEM - model (deg)")
+    ax.set_title("angle residuals of the gated windows", fontsize=8)
+    ax.legend(fontsize=7)
+    ax = axes[2]
+    for key, lab, col, num, den in (("depth", "mean depth", "tab:green", "depth_mean_dem", "depth_mean_model"),
+                                    ("q", "q_max", "tab:purple", "q_max_dem", "q_max_model"),
+                                    ("k", "k_max", "tab:brown", "k_max_dem", "k_max_model")):
+        xs = [r["drawdown_L"] for r in per.values()]
+        ys = [_num(r[num]) / _num(r[den]) if _num(r[den]) > 0 else np.nan for r in per.values()]
+        es = [_num(r.get(num + "_se")) / _num(r[den]) if _num(r[den]) > 0 else np.nan for r in per.values()]
+        ax.errorbar(xs, ys, yerr=np.nan_to_num(es), fmt="o-", ms=4, capsize=2, color=col, label=lab + " DEM / model")
+    ax.axhline(1, color="0.5", lw=0.8)
+    ax.set_xlabel("drawdown since the opening (L)")
+    ax.set_ylabel("DEM / model")
+    ax.set_title("layer ratios of the gated windows", fontsize=8)
+    ax.legend(fontsize=7)
+    fig.suptitle("Layer: " + (av.get("verdict_windows") or av.get("status", "")), fontsize=9)
     save_figure(fig, out)
 
 
@@ -512,12 +531,11 @@ CAPTIONS = {
     "q_k.png": "Depth-integrated discharge q(x) and kinetic energy k(x) of the layer at successive "
                "windows, DEM dots and model lines (paper figure 13); error bars, where fields.h5 holds "
                "them, are one standard error from blocks of each window's frames.",
-    "window_stationarity.png": "Each quantity of the layer's stationarity test (fit.json window_stationarity) "
-                               "against the drawdown in silo widths: the descent windows' values, the line "
-                               "through all of them (red and solid when its slope is beyond two standard "
-                               "errors, a trend), and where the quantity settles, the window it settles at "
-                               "with the settled mean and its standard error (green band). Verdicts use the "
-                               "windows from the last quantity's settling point only.",
+    "layer_verdict.png": "The layer's verdict windows (fit.json avalanche.gates, per_window): each descent "
+                         "window's unsteadiness ratio (the surface's rate of change in the descending frame over the "
+                         "excess subsidence that drives the layer) with its error and the quasi-steady threshold; the "
+                         "DEM - model residuals of the gated windows with their block errors. Hollow grey: no layer "
+                         "(analysis.layer_gate); blue: a layer; black: a verdict window.",
     "depth_surface.png": "Layer depth h(x) and the free surface relative to the mean height H, "
                          "DEM dots and model lines; error bars, where fields.h5 holds them, are one "
                          "standard error from blocks of each window's frames.",
@@ -575,8 +593,7 @@ def verdict_lines(fit) -> list[str]:
                f"{mm(fit['K_virtual_origin'], fit['K_virtual_origin_stderr'])} with a virtual origin. " + reach)
     if up:
         out.append("Over the upper rows the two estimators " + ("agree" if up["agree"] else "differ")
-                   + f" ({up['difference'] / up['difference_se']:+.1f} standard errors); the offset Z0 "
-                   + ("explains" if up["offset_explains_difference"] else "does not explain") + " the difference.")
+                   + f" ({up['difference'] / up['difference_se']:+.1f} standard errors).")
     if "virtual_origin_halves_agree" in e:
         out.append("One K with a virtual origin describes the lower and upper rows: "
                    + ("yes." if e["virtual_origin_halves_agree"] else "no.")
@@ -584,19 +601,22 @@ def verdict_lines(fit) -> list[str]:
     av = fit.get("avalanche") or {}
     ws = fit.get("window_stationarity")
     lm = fit.get("layer_momentum") or {}
-    if ws:
-        if ws["verdict_from"] is None:
-            out.append(f"Layer: no verdict. Within the drawdown reached ({ws['drawdown_L'][0]:.2f}-"
-                       f"{ws['drawdown_L'][-1]:.2f} L) these still trend with the drawdown: "
-                       f"{stationarity.quantity_names(ws['never_settle'])}; no closure is called failed.")
+    if av.get("gates") is not None:
+        gated = av.get("gated_windows") or []
+        out.append(f"Layer gate: {len(gated)} of {len(av['gates'])} descent windows have a layer"
+                   + (f" (windows {', '.join(map(str, gated))})." if gated else "."))
+    if av.get("status") == "ok":
+        pm = av.get("prediction_matches")
+        if pm is None:
+            out.append(f"Layer: no verdict ({av.get('verdict_windows')}).")
         else:
-            pm = av.get("prediction_matches")
-            out.append(f"Layer (stationary windows from {ws['drawdown_L'][ws['verdict_from']]:.2f} L): the "
-                       "no-tuning prediction " + ("matches" if pm else "does not match")
-                       + f" (surface angle within {PREDICTION_ANGLE_DEG:g} deg and k_max within "
-                         f"{100 * PREDICTION_KMAX_SHARE:g} %)"
+            out.append(f"Layer ({av['verdict_windows']}): the no-tuning prediction "
+                       + ("matches" if pm else "does not match")
+                       + f" (surface angle, model - DEM, {av['angle_model_minus_dem_deg']:+.2f} ± "
+                         f"{av['angle_model_minus_dem_se_deg']:.2f} deg; k_max model / DEM "
+                         f"{av['k_max_model_over_dem']:.2f} ± {av['k_max_model_over_dem_se']:.2f}; within 2 s.e.)"
                        + (f"; the closure departing most is the {lm['closure_verdict']} term." if lm.get("closure_verdict") else "."))
-    elif av.get("status") and av.get("status") != "ok":
+    elif av.get("status"):
         out.append(f"Layer: {av['status']}.")
     return out
 
@@ -657,11 +677,9 @@ def write_index(out_dir, fit, figs):
             *([("surface angle, model - DEM, per window (deg); k_max model / DEM",
                 ", ".join(f"{x['angle_model_deg'] - x['angle_dem_deg']:+.1f}" for x in av["per_window"])
                 + "; " + ", ".join(f"{x['k_max_model'] / x['k_max_dem']:.2f}" for x in av["per_window"])
-                + ("; no verdict: no descent window is stationary" if av["prediction_matches"] is None
-                   else f"; MATCHES (within {PREDICTION_ANGLE_DEG:g} deg and {100 * PREDICTION_KMAX_SHARE:g} %)"
-                   if av["prediction_matches"]
-                   else f"; does NOT match ({PREDICTION_ANGLE_DEG:g} deg, {100 * PREDICTION_KMAX_SHARE:g} %): see the "
-                        "momentum balance for the closure that fails"))]
+                + ("; no verdict: no gated, quasi-steady window" if av["prediction_matches"] is None
+                   else "; MATCHES (within 2 s.e.)" if av["prediction_matches"]
+                   else "; does NOT match (beyond 2 s.e.): see the momentum balance for the closure that fails"))]
               if av.get("per_window") else []),
             ("NRMS q from the total flux over the layer (no V0 subtracted)", f"{av.get('nrms_q_flux', float('nan')):.3f}"),
         ]
@@ -752,9 +770,9 @@ def report(run_dir):
     if fit.get("layer_momentum"):
         fig_layer_momentum(fit, out / "layer_momentum.png")
         figs.append("layer_momentum.png")
-    if (fit.get("window_stationarity") or {}).get("quantities"):
-        fig_window_stationarity(fit, out / "window_stationarity.png")
-        figs.append("window_stationarity.png")
+    if (fit.get("avalanche") or {}).get("gates"):
+        fig_layer_verdict(fit, out / "layer_verdict.png")
+        figs.append("layer_verdict.png")
     summary = {k: v for k, v in fit.items() if not isinstance(v, list) and k != "layer_rheology"}
     if fit.get("layer_rheology"):
         summary["layer_rheology_by_I"] = fit["layer_rheology"]["by_I"]

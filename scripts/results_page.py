@@ -49,8 +49,8 @@ def yes(v):
 def deep_table(fs) -> list[str]:
     rows = ["| run | L/D | B/D | b/D | rows Z (mm) | Z_max / Z0 | Z_max K / L² | K origin (mm) | "
             "K virtual origin (mm) | Z0 (mm) | λ origin | λ virtual origin | upper rows: estimators agree | "
-            "offset Z0 explains the difference |",
-            "| --- | " + "--- | " * 13]
+            "GLS: K virtual origin (mm) | GLS: Z0 (mm) | GLS fit p | dK/dZ | out of sample p |",
+            "| --- | " + "--- | " * 17]
     for f in fs:
         e = f.get("estimators") or {}
         up = e.get("upper") or {}
@@ -62,8 +62,22 @@ def deep_table(fs) -> list[str]:
             f"{pm(f['K_virtual_origin'], f['K_virtual_origin_stderr'], 1e3)} | {pm(f['Z0'], f['Z0_stderr'], 1e3, '.1f')} | "
             f"{pm(f['lambda'], f['lambda_stderr'])} | "
             f"{pm(f['K_virtual_origin'] / f['B'], f['K_virtual_origin_stderr'] / f['B'])} | "
-            f"{yes(up.get('agree'))} | {yes(up.get('offset_explains_difference'))} |")
+            f"{yes(up.get('agree'))} | {gls_cells(f)} |")
     return rows
+
+
+def _p(v):
+    return "-" if v is None else (f"{v:.2g}" if v >= 0.01 else f"{v:.0e}")
+
+
+def gls_cells(f) -> str:
+    """The covariance-aware fit's cells (fit.json ``deep_inference``, model.inference)."""
+    g = f.get("deep_inference") or {}
+    if "virtual_origin" not in g:
+        return " | ".join(["-"] * 5)
+    v, c, o = g["virtual_origin"], g["curvature"], g["out_of_sample"]
+    return (f"{pm(v['K'], v['K_se'], 1e3)} | {pm(v['Z0'], v['Z0_se'], 1e3, '.1f')} | {_p(v['p_value'])} | "
+            f"{pm(c['dK_dZ'], c['dK_dZ_se'], 1, '.3f')} | {_p(o.get('p_value'))}")
 
 
 def theory_scores(f) -> list[str]:
@@ -109,10 +123,9 @@ def decisive(fs) -> list[str]:
                     f"(agree within 2 s.e.: {yes(e['virtual_origin_halves_agree'])}); through the origin the halves "
                     f"differ by {pm(f['halves_differ_by'], f['halves_differ_stderr'], 1e3)} mm.",
                 f"- Over the upper rows the fit through the origin is "
-                f"{up['K_origin'] / up['K_virtual_origin']:.3f} of the virtual-origin K; a line through the "
-                f"origin fitted to Z - Z0 gives {up['origin_over_virtual_expected']:.3f} (the offset "
-                f"Z0 Σ w Z / Σ w Z²), so the offset explains the difference: "
-                f"{yes(up['offset_explains_difference'])}.",
+                f"{up['K_origin'] / up['K_virtual_origin']:.3f} of the virtual-origin K (the offset alone "
+                f"gives {up['origin_over_virtual_expected']:.3f}, Z0 Σ w Z / Σ w Z²; that the two fits obey "
+                f"this ratio is an identity of weighted least squares, not a test).",
                 f"- chi²/dof over all rows: {f['K_chi2_dof']:.2f} through the origin, "
                 f"{f['K_virtual_origin_chi2_dof']:.2f} with a virtual origin.", "",
                 "The shipped theories on these rows (`silo-score reference/" + f["case"] + "`; chi² of "
@@ -899,8 +912,12 @@ def page() -> str:
              "## The deep flow under both estimators", "",
              "K from J_max(Z) through (4.5), fitted through the origin (as in the paper) and with a "
              "virtual origin Z0 (Z - Z0 in place of Z). The two agree only where the rows reach far "
-             "above Z0; the columns say how far each run's rows reach, and whether the difference "
-             "between the estimators over the upper half of the rows is the one the offset Z0 predicts.",
+             "above Z0; the columns say how far each run's rows reach. The GLS columns fit the same "
+             "rows with their bootstrap covariance (adjacent rows correlate at about 0.97; "
+             "`model.inference`): K and Z0 with a virtual origin, the p-value of that fit on the "
+             "covariance's leading modes (Hotelling's law for a covariance from 12 blocks of frames; "
+             "below 0.01 the line does not describe the rows), the curvature dK/dZ, and the p-value "
+             "of the upper half of the rows as predicted by the lower half.",
              "", *deep_table(fs), "",
              "## The headlines under both estimators", "", *headlines(fs),
              "## The decisive range", "", *decisive(fs), *local_k_text(fs),

@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from analysis.fields_io import FIELDS_REQUIRED, FIELDS_REQUIRED_ATTRS, StageInputError, load_fields  # noqa: F401
-from dem_cases.atomic import atomic_path, atomic_write, require_writable  # noqa: F401
+from dem_cases.atomic import atomic_path, atomic_write, require_writable, strict_json  # noqa: F401
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -94,7 +94,7 @@ def command_line(fn):
 
 
 def atomic_json(path, obj):
-    atomic_write(path, json.dumps(obj, indent=2, sort_keys=True, default=_jsonable))
+    atomic_write(path, strict_json(obj, indent=2, sort_keys=True))
 
 
 def _jsonable(o):

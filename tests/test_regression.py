@@ -66,7 +66,7 @@ def test_refit_of_committed_fields_reproduces_fit_json(tmp_path, case):
     report.report(d)
     for f in ("index.html", "summary.json", "jmax.png", "local_K.png", "layer_momentum.png"):
         assert (d / "report" / f).is_file(), f
-    # a run whose descent windows were tested for stationarity draws that test
-    if (new.get("window_stationarity") or {}).get("quantities"):
-        assert (d / "report" / "window_stationarity.png").is_file()
-        assert "window_stationarity.png" in (d / "report" / "index.html").read_text()
+    # a run whose descent windows were gated draws the layer's verdict windows
+    if (new.get("avalanche") or {}).get("gates"):
+        assert (d / "report" / "layer_verdict.png").is_file()
+        assert "layer_verdict.png" in (d / "report" / "index.html").read_text()

@@ -58,15 +58,6 @@ def test_row_flux_balance_weights_rows_by_their_errors():
     assert row_flux_balance([1.0], [np.nan]) == {}
 
 
-def test_the_prediction_test_at_its_bounds():
-    """The layer prediction matches within 1.5 deg and 25 % (both needed), mean over the
-    stationary windows: the bounds themselves match, just beyond them does not."""
-    from analysis.layer import prediction_matches
-    assert prediction_matches(1.5, 1.25) and prediction_matches(-1.5, 0.75)
-    assert not prediction_matches(1.51, 1.0)
-    assert not prediction_matches(0.0, 1.26) and not prediction_matches(0.0, 0.74)
-
-
 def test_mobilised_wall_friction_counts_every_loaded_cell():
     """The deep wall friction's quartiles over every cell with a positive normal stress,
     however small (0.5 Pa here, a few grains' weight near the surface): tau / sigma = 0.1

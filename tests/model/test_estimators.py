@@ -47,7 +47,6 @@ def test_rows_far_above_the_virtual_origin_decide_the_estimator(seed):
     # 2.5 standard errors: four seeds, each within it with probability 0.99
     assert abs(u["K_virtual_origin"] - K) < 2.5 * u["K_virtual_origin_se"]
     assert abs(e["Z0"] - Z0) < 2.5 * e["Z0_se"]
-    assert u["offset_explains_difference"]
     # the offset Z0 sum(w Z) / sum(w Z^2) over rows at 20-35 Z0: 3-5 %
     assert 0.95 < u["origin_over_virtual_expected"] < 0.975
     # 0.02: the difference's own standard error, about 1.4 % of K here

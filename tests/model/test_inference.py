@@ -120,4 +120,7 @@ def test_the_retired_offset_check_was_an_identity():
     j = rng.uniform(0.05, 0.9, Z.size)
     est = compare_estimators(Z, j, np.full(Z.size, 0.01), L)
     for half in ("upper", "lower"):
-        assert abs(est[half]["difference_beyond_offset"]) < 1e-12 * est[half]["K_origin"]
+        h = est[half]
+        left = h["K_origin"] - h["K_virtual_origin"] * h["origin_over_virtual_expected"]
+        assert abs(left) < 1e-9 * h["K_origin"]
+        assert "offset_explains_difference" not in h
