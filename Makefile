@@ -71,9 +71,9 @@ MODEL_SRC    := $(wildcard model/*.py)
 ANALYSIS_SRC := $(wildcard analysis/*.py)
 # what each stage runs: a change to the layer's science refits, it does not coarse-grain again
 CG_SRC       := $(addprefix analysis/,coarse_grain.py dumps.py fastparse.py _fastparse.c fields.py fields_io.py grid.py) model/scales.py model/kinematic.py
-FIT_SRC      := scripts/fit.py scripts/silo_io.py $(addprefix analysis/,deep_flow.py layer.py results.py scoring.py stationarity.py fields.py fields_io.py) $(MODEL_SRC)
-REPORT_SRC   := scripts/report.py scripts/silo_io.py $(addprefix analysis/,deep_flow.py layer.py results.py scoring.py stationarity.py fields.py fields_io.py) $(MODEL_SRC)
-CAMPAIGN_SRC := scripts/campaign.py scripts/silo_io.py $(addprefix analysis/,ladder.py verdicts.py results.py fields_io.py table1.py) $(MODEL_SRC)
+FIT_SRC      := scripts/fit.py scripts/silo_io.py $(addprefix analysis/,fitting.py run.py deep_flow.py layer.py layer_gate.py results.py scoring.py stationarity.py fields.py fields_io.py) $(MODEL_SRC)
+REPORT_SRC   := scripts/report.py scripts/silo_io.py $(addprefix analysis/,run.py deep_flow.py layer.py layer_gate.py results.py scoring.py stationarity.py fields.py fields_io.py) $(MODEL_SRC)
+CAMPAIGN_SRC := scripts/campaign.py scripts/silo_io.py $(addprefix analysis/,run.py ladder.py verdicts.py results.py fields_io.py table1.py) $(MODEL_SRC)
 RENDER_SRC   := dem_cases/case.py dem_cases/render.py dem_cases/template/in.silo.tmpl
 CALIBRATIONS := $(wildcard dem_cases/calibration/*.json)
 

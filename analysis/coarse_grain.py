@@ -437,12 +437,24 @@ class SiloCoarseGraining:
         deep["row_frames"] = np.nanmax(F["frames"], axis=1) / max(self.nsteady, 1)
         boot = deep.pop("bootstrap")
         q_meter = self._metered_discharge()
+        self.hdot_measured = self.hdot
+        dr = self.p["drain"]
+        if self.recirculating and dr.get("reinsert", "rain") == "gentle" and q_meter:
+            # a silo held at fixed H by a gentle, uniform re-insertion: the grains put back at
+            # the metered rate per unit width, Q / L, feed the layer from above as the
+            # descent Hdot = -Q / L does in a draining silo, so the layer's frame quantities
+            # (the deep flow filled above its grid, q_flux, the momentum balance's moving
+            # base) use that equivalent descent; the measured rate of H is kept too
+            self.hdot = -q_meter / self.L
+            self.notes.append(f"fixed H (gentle re-insertion): the layer uses the equivalent descent "
+                              f"-Q/L = {self.hdot:.4g} m/s; H itself moves at {self.hdot_measured:.3g} m/s")
         surf = self._windows(F)
         at = {"Q": deep["Q"], "Q_velocity": deep["Q_velocity"],
               "Q_meter": q_meter if q_meter is not None else float("nan"),
               "Q_ratio": deep["Q"] / q_meter if q_meter else float("nan"),
               "Q_velocity_ratio": deep["Q_velocity"] / q_meter if q_meter else float("nan"),
               "L": self.L, "B": self.B, "D": self.D, "c0": self.c0, "Hdot": self.hdot,
+              "Hdot_measured": self.hdot_measured,
               "t_steady": float(self.t[self.i0]), "t_end": float(self.t[self.i1]),
               "H_steady": [float(self.H[self.i0]), float(self.H[self.i1])], "kernel": self.kernel,
               "kernel_width": self.width if self.kernel == "gaussian" else 0.0,

@@ -653,6 +653,16 @@ def layer_verdict(case, F, K, Q, B, D, L, c0) -> dict:
                "h_over_L": h_dem / L, "h_over_B": h_dem / B,
                "unsteadiness_ratio": unst[i].get("ratio"), "unsteadiness_ratio_se": unst[i].get("ratio_se"),
                "quasi_steady": layer_gate.quasi_steady(unst[i])}
+        # transport below repose: the far half's angle against the material's repose angle
+        # atan(mu_s) (the calibration's), and the share of the layer's discharge it carries
+        xw, qw = np.asarray(w["x"], float), np.nan_to_num(np.asarray(w["q"], float))
+        tot = float(np.trapezoid(np.clip(qw, 0, None), xw))
+        row["q_far_share"] = float(np.trapezoid(np.clip(qw[xw <= 0], 0, None), xw[xw <= 0]) / tot) if tot > 0 else None
+        if cal and "mu_s" in cal:
+            rep = math.degrees(math.atan(cal["mu_s"]))
+            row["repose_angle_deg"] = rep
+            row["far_half_below_repose"] = bool(stats.significant(rep - halves["far"][0], halves["far"][1])
+                                                and halves["far"][0] < rep)
         try:
             row.update(forced_prediction(m, w, float(w["attrs"]["alpha"])))
         except (ValueError, np.linalg.LinAlgError) as exc:

@@ -16,37 +16,7 @@ from dem_cases.atomic import atomic_path, atomic_write, require_writable, strict
 ROOT = Path(__file__).resolve().parent.parent
 
 
-# what every fit.json holds, with its type (the report and the campaign read these)
-FIT_REQUIRED = {"case": str, "geometry": str, "L": float, "B": float, "D": float, "b": float,
-                "K": float, "K_stderr": float, "Q": float, "Q_meter": float, "lambda": float,
-                "Z_data": list, "Jmax_data": list, "Jmax_se_data": list, "avalanche": dict}
-
-
-def _type_ok(v, t) -> bool:
-    if t is float:
-        return isinstance(v, (int, float)) and not isinstance(v, bool)
-    return isinstance(v, t)
-
-
-def load_json_output(path, required: dict | None = None) -> dict:
-    """A JSON output of an earlier stage (fit.json): an object with the ``required`` keys
-    of the given types. Never changes the file; raises StageInputError otherwise."""
-    path = Path(path)
-    if not path.exists():
-        raise StageInputError(path, "does not exist: run the earlier stage first", missing=True)
-    try:
-        obj = json.loads(path.read_text())
-    except (ValueError, UnicodeDecodeError) as exc:
-        raise StageInputError(path, f"not valid JSON ({exc})") from None
-    if not isinstance(obj, dict):
-        raise StageInputError(path, f"holds a JSON {type(obj).__name__}, not an object")
-    for k, t in (required or {}).items():
-        if k not in obj:
-            raise StageInputError(path, f"has no key {k!r}: not an output of this harness's stage")
-        if not _type_ok(obj[k], t):
-            raise StageInputError(path, f"key {k!r} is {type(obj[k]).__name__} {obj[k]!r:.40}, "
-                                        f"expected {t.__name__}")
-    return obj
+from analysis.run import FIT_REQUIRED, Run, load_json_output  # noqa: F401,E402  (the one reader)
 
 
 def load_fit(path) -> dict:
@@ -54,9 +24,8 @@ def load_fit(path) -> dict:
 
 
 def load_run(run_dir) -> tuple[dict, dict]:
-    run_dir = Path(run_dir)
-    case = load_json_output(run_dir / "case.json", {"params": dict, "derived": dict})
-    return case, load_fields(run_dir / "fields.h5")
+    r = Run(run_dir)
+    return r.case, r.fields
 
 
 def set_aside(path) -> str:
