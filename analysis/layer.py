@@ -472,6 +472,7 @@ class Avalanche(Result):
     layer_depth_over_D: float = quantity("layer depth in grains (mean h / D of the windows used)", fmt=".1f",
                                          default=UNSET)
     gates: list = quantity(default=UNSET)                  # analysis.layer_gate per window
+    windows_model: list = quantity(default=UNSET)          # the model's angle at every window's H
     gated_windows: list = quantity(default=UNSET)
     verdict_window_indices: list = quantity(default=UNSET)
     residual_trends: dict = quantity(default=UNSET)
@@ -610,8 +611,12 @@ def layer_verdict(case, F, K, Q, B, D, L, c0) -> dict:
     mu0_model = cal["mu0"] if cal else mu0
     mu_w_model = calibrated_mu_w(cal, B / D)[0] if cal and "mu_w" in cal else mu_w
     rho_s = p["grains"]["density"]
-    lm_all = layer_momentum(F, cand, rho_s, B, L, D, mu_w_model, mu0_model)
-    settled = window_stationarity(F, cand, lm_all, L, D)
+    # the raw quantities' trends over every window the tilted line allows (reported numbers,
+    # not a gate); the closures there from the gated windows only
+    every_i = [i for i, w in enumerate(wins) if window_applies(float(w["attrs"]["H"]), L, alpha, D)]
+    lm_all = layer_momentum(F, [wins[i] if gates[i].has_layer else {"attrs": wins[i]["attrs"]} for i in every_i],
+                            rho_s, B, L, D, mu_w_model, mu0_model)
+    settled = window_stationarity(F, [wins[i] for i in every_i], lm_all, L, D)
     out["window_stationarity"] = settled.to_json()
     if cal:
         av.mu0, av.mu0_source, av.chi, av.chi_source = cal["mu0"], cal_path, cal["chi"], cal_path
@@ -628,6 +633,15 @@ def layer_verdict(case, F, K, Q, B, D, L, c0) -> dict:
         av.mu_w_source = "fitted with chi to h(x) and the surface angle of the gated windows (no calibration)"
     m = layer_model(L, K, Q, B, D, av.mu_w, av.mu0, av.chi)
     H0 = float(np.asarray(F["timeseries"]["H"])[0])
+    # the model's surface angle at every window's H (a description of the drawdown; the
+    # comparison itself uses the gated windows)
+    av.windows_model = []
+    for i in every_i:
+        w = wins[i]
+        _, _, dm_i = model_profiles(m, w)
+        av.windows_model.append({"window": i, "H": float(w["attrs"]["H"]), "has_layer": gates[i].has_layer,
+                                 "angle_dem_deg": math.degrees(float(w["attrs"]["alpha"])),
+                                 "angle_model_deg": math.degrees(model_surface_angle(m, dm_i))})
     per, resid = [], {"angle_far_deg": [], "angle_orifice_deg": [], "depth_ratio": [],
                       "q_max_ratio": [], "k_max_ratio": []}
     for i, w in zip(cand_i, cand):

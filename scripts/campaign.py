@@ -368,21 +368,17 @@ def campaign_verdicts(fits) -> list[str]:
             out.append(f"{f['case']}: over its upper rows K = {u['K_origin'] * 1e3:.2f} ± {u['K_origin_se'] * 1e3:.2f} mm "
                        f"through the origin and {u['K_virtual_origin'] * 1e3:.2f} ± {u['K_virtual_origin_se'] * 1e3:.2f} mm "
                        f"with a virtual origin (lambda {u['K_virtual_origin'] / f['B']:.3f}).")
-    ws = [f.get("window_stationarity") for f in fits if f.get("window_stationarity")]
-    none = sum(w["verdict_from"] is None for w in ws)
-    out.append(f"Layer: {none} of {len(ws)} runs with descent windows have no stationary window within the "
-               "drawdown they reach, so no closure is called failed there.")
-    for f in fits:
-        w = f.get("window_stationarity")
-        if not w or w["verdict_from"] is None:
-            continue
-        lm, av = f.get("layer_momentum") or {}, f.get("avalanche") or {}
+    gated = [f for f in fits if (f.get("avalanche") or {}).get("gates") is not None]
+    verdict = [f for f in gated if f["avalanche"].get("verdict_window_indices")]
+    out.append(f"Layer: {len(gated) - len(verdict)} of {len(gated)} runs with descent windows have no verdict "
+               "window (gated by analysis.layer_gate, quasi-steady, trend-free residuals), so no closure is "
+               "called failed there.")
+    for f in verdict:
+        lm, av = f.get("layer_momentum") or {}, f["avalanche"]
         pm = av.get("prediction_matches")
-        out.append(f"{f['case']}: every layer quantity has settled from window {w['verdict_from']} "
-                   f"({w['drawdown_L'][w['verdict_from']]:.2f} L of drawdown; {w['verdict_windows']} windows): "
-                   f"the closure departing most is {lm.get('closure_verdict') or 'none'}; the no-tuning "
-                   "prediction " + ("matches" if pm else "does not match" if pm is not None else "is not tested")
-                   + " in those windows.")
+        out.append(f"{f['case']}: verdict {av['verdict_windows']}: the closure departing most is "
+                   f"{lm.get('closure_verdict') or 'none'}; the no-tuning prediction "
+                   + ("matches" if pm else "does not match") + " within 2 s.e. in those windows.")
     return out
 
 

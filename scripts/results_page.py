@@ -309,7 +309,7 @@ def seeds(fs) -> list[str]:
 
 
 def layer_table(fs) -> list[str]:
-    rows = ["| run | windows | drawdown (L) | verdict from window | never settle | prediction matches | "
+    rows = ["| run | windows | drawdown (L) | verdict windows (gate) | never settle (raw trends) | prediction matches | "
             "closure departing most |", "| --- | --- | --- | --- | --- | --- | --- |"]
     gaps = ["| run | layer depth, DEM / model | surface angle, model - DEM (deg) | k_max, model / DEM |",
             "| --- | --- | --- | --- |"]
@@ -322,9 +322,9 @@ def layer_table(fs) -> list[str]:
         dd = ws["drawdown_L"]
         verdict = lm.get("closure_verdict")
         rows.append(f"| {f['case']} | {len(dd)} | {dd[0]:.2f}-{dd[-1]:.2f} | "
-                    f"{'-' if ws['verdict_from'] is None else ws['verdict_from']} | "
+                    f"{', '.join(map(str, av.get('verdict_window_indices') or [])) or '-'} | "
                     f"{stationarity.quantity_names(ws['never_settle']) or '-'} | {yes(av.get('prediction_matches'))} | "
-                    f"{verdict if verdict else 'no verdict (not stationary)'} |")
+                    f"{verdict if verdict else 'no verdict'} |")
         per = av.get("per_window") or []
         if per and "depth_mean_dem" in per[0]:
             def span(v, fmt):
@@ -406,7 +406,7 @@ def long_drawdown(fs) -> list[str]:
     for f in fs:
         ws = f.get("window_stationarity") or {}
         dd = ws.get("drawdown_L") or []
-        per = (f.get("avalanche") or {}).get("per_window") or []
+        per = (f.get("avalanche") or {}).get("windows_model") or []
         if not dd or dd[-1] - dd[0] < LONG_DRAWDOWN_L or len(per) != len(dd):
             continue
         H0 = f["fill"]["fill_height"]
@@ -459,10 +459,10 @@ def long_drawdown(fs) -> list[str]:
                    "the orifice)" + (f", and is zero within two standard errors in {flat} (H = {h_flat[0] * 1e3:.0f}-"
                    f"{h_flat[1] * 1e3:.0f} mm)" if flat else "") + ". There the DEM descends more "
                    "evenly near the free surface than the kinematic model with the K of the deep rows, as if K "
-                   "went on growing with height up to the surface ('K against height'). "
-                   "The layer is not stationary in these windows because the surface has not reached its "
-                   "avalanching state within this drawdown, not because a closure drifts at a fixed state."
-                   if faster == len(dem) and not settled and uneven else "."), ""]
+                   "went on growing with height up to the surface ('K against height')."
+                   if faster == len(dem) and not settled and uneven else "."),
+                f"Of these windows, {sum(bool(w['has_layer']) for w in per)} have a layer by the gate "
+                "(\"The layer gate and the verdict windows\").", ""]
     return out or ["No committed run has descent windows spanning "
                    f"{LONG_DRAWDOWN_L:g} L of drawdown or more.", ""]
 

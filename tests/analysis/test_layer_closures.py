@@ -110,7 +110,7 @@ def test_avalanche_result_writes_what_was_computed_and_null_verdicts():
     assert rows["descent windows used"] == "4"
     assert rows["depth scale h_a (mm)"] == "2.500"
     assert rows["chi predicted by the calibration"] == "1.2 ± 0.1"
-    assert rows["the layer prediction matches (stationary windows)"] == "no verdict: no window is stationary"
+    assert rows["the layer prediction matches (verdict windows, 2 s.e.)"] == "no verdict: no gated, quasi-steady window"
 
 
 def test_a_case_finds_its_materials_calibration(tmp_path, monkeypatch):
