@@ -131,8 +131,8 @@ def test_planned_deep_rows_match_the_measured_ones(case):
 def test_per_window_prediction_is_that_of_the_fields(case):
     """avalanche.per_window pairs each descent window of fields.h5 (by its height H) with
     the model: its DEM surface angle is the window's own alpha, its DEM k_max the peak of
-    the window's k(x), and prediction_matches is the 1.5 deg / 25 % test on the means of
-    the stationary windows (None when there are none)."""
+    the window's k(x), and prediction_matches is the 2 s.e. test on the means of the
+    verdict windows (None when there are none)."""
     import math
     import numpy as np
     from analysis.fields_io import load_fields
@@ -148,9 +148,18 @@ def test_per_window_prediction_is_that_of_the_fields(case):
         assert x["angle_dem_deg"] == pytest.approx(math.degrees(float(w["attrs"]["alpha"])), rel=1e-9)
         assert x["k_max_dem"] == pytest.approx(float(np.nanmax(w["k"])), rel=1e-9)
         assert x["k_max_model"] > 0 and 0 < x["angle_model_deg"] < 90
-    dang = np.mean([x["angle_model_deg"] - x["angle_dem_deg"] for x in per])
-    kr = np.mean([x["k_max_model"] / x["k_max_dem"] for x in per])
-    # over stationary windows only: no verdict (None) when some closure never settles
-    want = (None if fit["window_stationarity"]["verdict_from"] is None
-            else bool(abs(dang) <= 1.5 and abs(kr - 1) <= 0.25))
-    assert fit["avalanche"]["prediction_matches"] == want
+    av = fit["avalanche"]
+    vidx = av.get("verdict_window_indices") or []
+    if not vidx:
+        # no verdict window (gated, quasi-steady, trend-free): no verdict
+        assert av["prediction_matches"] is None
+        return
+    # recomputed here from the per-window numbers: the verdict windows' mean angle
+    # difference and k_max ratio, each within 2 of the standard errors of its mean
+    sel = [x for x in per if x["window"] in vidx]
+    dang = np.array([x["angle_model_deg"] - x["angle_dem_deg"] for x in sel])
+    dse = math.sqrt(sum(x["angle_dem_se_deg"] ** 2 for x in sel)) / len(sel)
+    kr = np.array([x["k_max_model"] / x["k_max_dem"] for x in sel])
+    kse = math.sqrt(sum((x["k_max_model"] * x["k_max_dem_se"] / x["k_max_dem"] ** 2) ** 2 for x in sel)) / len(sel)
+    want = bool(abs(dang.mean()) <= 2 * dse and abs(kr.mean() - 1) <= 2 * kse)
+    assert av["prediction_matches"] == want
