@@ -13,6 +13,7 @@ across them (the windows are disjoint).
 """
 from __future__ import annotations
 
+import json
 import math
 
 import numpy as np
@@ -63,17 +64,30 @@ def steady_state(F) -> dict:
     return out
 
 
+def _params(attrs) -> dict:
+    p = attrs["params"]
+    return p if isinstance(p, dict) else json.loads(p)
+
+
+def same_material(pa: dict, pb: dict) -> bool:
+    """The grains, the contacts (walls included) and the named material are the same."""
+    return all(pa.get(k) == pb.get(k) for k in ("grains", "contact", "material"))
+
+
 def matching_windows(F_fixed_attrs, draining: dict) -> list[dict]:
     """The descent windows of draining runs (``draining``: case name -> fields) of the same
-    L and B whose H^ lies within HHAT_MATCH of the fixed run's: their observables, with the
-    run's name, its orifice b and the window's index."""
+    L, B and material (grains, contacts) whose H^ lies within HHAT_MATCH of the fixed
+    run's: their observables, with the run's name, its orifice b and the window's index."""
     L, B, Hh = (float(F_fixed_attrs[k]) for k in ("L", "B", "Hhat"))
+    pf = _params(F_fixed_attrs)
     out = []
     for name, F in draining.items():
         a = F["attrs"]
         if not (math.isclose(float(a["L"]), L, rel_tol=1e-6) and math.isclose(float(a["B"]), B, rel_tol=1e-6)):
             continue
-        p = a["params"] if isinstance(a["params"], dict) else __import__("json").loads(a["params"])
+        p = _params(a)
+        if not same_material(p, pf):
+            continue
         for k in sorted(F["surface"]):
             if not k.startswith("window_"):
                 continue

@@ -128,11 +128,15 @@ def fig_layer_verdict(fit, out):
     verdict = set(av.get("verdict_window_indices") or [])
     H0 = max((g["H"] for g in gates), default=0.0)
     L = fit["L"]
+    # a silo held at fixed H has no drawdown: its windows are drawn against their order
+    fixed = (max((g["H"] for g in gates), default=0.0) - min((g["H"] for g in gates), default=0.0)) < 0.05 * L
+    xof = (lambda g: float(g["window"])) if fixed else (lambda g: (H0 - g["H"]) / L)
+    xlabel = "window (fixed H: consecutive stretches of the steady run)" if fixed else "drawdown since the opening (L)"
     fig, axes = plt.subplots(1, 3, figsize=(12, 3.4), layout="constrained")
     ax = axes[0]
     for g in gates:
         u = g.get("unsteadiness") or {}
-        x = (H0 - g["H"]) / L
+        x = xof(g)
         r, se = _num(u.get("ratio")), _num(u.get("ratio_se"))
         style = dict(color="k", mfc="k") if g["window"] in verdict else (
             dict(color="tab:blue", mfc="tab:blue") if g["has_layer"] else dict(color="0.6", mfc="none"))
@@ -140,18 +144,18 @@ def fig_layer_verdict(fit, out):
     ax.axhline(layer_gate.QUASI_STEADY_MAX, color="tab:red", ls="--", lw=1,
                label=f"quasi-steady below {layer_gate.QUASI_STEADY_MAX:g}")
     ax.set_yscale("log")
-    ax.set_xlabel("drawdown since the opening (L)")
+    ax.set_xlabel(xlabel)
     ax.set_ylabel("rms dZs/dt / rms (W - W-bar)")
     ax.set_title("unsteadiness (hollow: no layer; blue: layer; black: verdict)", fontsize=8)
     ax.legend(fontsize=7, loc="upper right")
     ax = axes[1]
     for key, lab, col in (("far", "far half", "tab:blue"), ("orifice", "orifice half", "tab:orange")):
-        xs = [r["drawdown_L"] for r in per.values()]
+        xs = [xof(r) for r in per.values()]
         ys = [_num(r[f"angle_{key}_dem_deg"]) - _num(r[f"angle_{key}_model_deg"]) for r in per.values()]
         es = [_num(r[f"angle_{key}_dem_se_deg"]) for r in per.values()]
         ax.errorbar(xs, ys, yerr=np.nan_to_num(es), fmt="o-", ms=4, capsize=2, color=col, label=lab)
     ax.axhline(0, color="0.5", lw=0.8)
-    ax.set_xlabel("drawdown since the opening (L)")
+    ax.set_xlabel(xlabel)
     ax.set_ylabel("surface angle, DEM - model (deg)")
     ax.set_title("angle residuals of the gated windows", fontsize=8)
     ax.legend(fontsize=7)
@@ -159,13 +163,17 @@ def fig_layer_verdict(fit, out):
     for key, lab, col, num, den in (("depth", "mean depth", "tab:green", "depth_mean_dem", "depth_mean_model"),
                                     ("q", "q_max", "tab:purple", "q_max_dem", "q_max_model"),
                                     ("k", "k_max", "tab:brown", "k_max_dem", "k_max_model")):
-        xs = [r["drawdown_L"] for r in per.values()]
+        xs = [xof(r) for r in per.values()]
         ys = [_num(r[num]) / _num(r[den]) if _num(r[den]) > 0 else np.nan for r in per.values()]
         es = [_num(r.get(num + "_se")) / _num(r[den]) if _num(r[den]) > 0 else np.nan for r in per.values()]
         ax.errorbar(xs, ys, yerr=np.nan_to_num(es), fmt="o-", ms=4, capsize=2, color=col, label=lab + " DEM / model")
     ax.axhline(1, color="0.5", lw=0.8)
-    ax.set_xlabel("drawdown since the opening (L)")
+    ax.set_xlabel(xlabel)
     ax.set_ylabel("DEM / model")
+    if not per:
+        for a in axes[1:]:
+            a.text(0.5, 0.5, "no window has a layer:\nno model comparison", ha="center", va="center",
+                   transform=a.transAxes, fontsize=9, color="0.4")
     ax.set_title("layer ratios of the gated windows", fontsize=8)
     ax.legend(fontsize=7)
     fig.suptitle("Layer: " + (av.get("verdict_windows") or av.get("status", "")), fontsize=9)

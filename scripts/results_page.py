@@ -1120,17 +1120,18 @@ def fixed_hhat_section() -> list[str]:
         return head + ["No fixed-H^ run is committed yet.", ""]
     rows = ["| run | H^ | angle far half (deg) | angle orifice half (deg) | angle (deg) | q_flux max / Q |",
             "| --- | --- | --- | --- | --- | --- |"]
-    pm_ = lambda v, s: f"{v:.1f} ± {s:.1f}"
+    def pm_(v, s, f=".1f"):
+        return "-" if not np.isfinite(v) else (f"{v:{f}}" if not np.isfinite(s) else f"{v:{f}} ± {s:{f}}")
     for name, F in fixed.items():
         st = fh.steady_state(F)
         rows.append(f"| **{name}** (fixed) | {st['Hhat']:.3f} | {pm_(st['angle_far_deg'], st['angle_far_se_deg'])} | "
                     f"{pm_(st['angle_orifice_deg'], st['angle_orifice_se_deg'])} | {pm_(st['angle_deg'], st['angle_se_deg'])} | "
-                    f"{st['q_flux_max_over_Q']:.3f} ± {st['q_flux_max_over_Q_se']:.3f} |")
+                    f"{pm_(st['q_flux_max_over_Q'], st['q_flux_max_over_Q_se'], '.3f')} |")
         for w in fh.matching_windows({**F["attrs"], "Hhat": st["Hhat"]}, draining):
             rows.append(f"| {w['case']} window {w['window']} (b = {w['b_over_D']:.0f} D, draining) | {w['Hhat']:.3f} | "
                         f"{pm_(w['angle_far_deg'], w['angle_far_se_deg'])} | "
                         f"{pm_(w['angle_orifice_deg'], w['angle_orifice_se_deg'])} | {pm_(w['angle_deg'], w['angle_se_deg'])} | "
-                        f"{w['q_flux_max_over_Q']:.3f} ± {w['q_flux_max_over_Q_se']:.3f} |")
+                        f"{pm_(w['q_flux_max_over_Q'], w['q_flux_max_over_Q_se'], '.3f')} |")
     return head + rows + ["", f"![surface angles at fixed H^ and draining](figures/{FIXED_FIGURE.name})", ""]
 
 
@@ -1148,7 +1149,8 @@ def fig_fixed_hhat(path=FIXED_FIGURE):
     for ax, key, title in ((axes[0], "angle_far", "far half"), (axes[1], "angle_orifice", "orifice half")):
         for name, F in draining.items():
             LB = (round(float(F["attrs"]["L"]), 4), round(float(F["attrs"]["B"]), 4))
-            if not any(LB == (round(float(G["attrs"]["L"]), 4), round(float(G["attrs"]["B"]), 4)) for G in fixed.values()):
+            if not any(LB == (round(float(G["attrs"]["L"]), 4), round(float(G["attrs"]["B"]), 4))
+                       and fh.same_material(fh._params(F["attrs"]), fh._params(G["attrs"])) for G in fixed.values()):
                 continue
             obs = [fh.window_observables(F, F["surface"][k]) for k in sorted(F["surface"]) if k.startswith("window_")]
             ax.errorbar([o["Hhat"] for o in obs], [o[key + "_deg"] for o in obs],
