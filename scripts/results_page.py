@@ -1066,6 +1066,7 @@ def layer_summary(fs) -> list[str]:
                    "material's repose angle beyond 2 s.e."
                    + (f", and carries {min(share):.2f}-{max(share):.2f} of the layer's discharge there: transport "
                       "below repose, which the model's rigid deposit does not contain." if share else "."))
+    out.append(" " + " ".join(fixed_hhat_verdict()) + " (\"The layer at fixed H^\").")
     out.append(" Per window: \"The layer gate and the verdict windows\" in [docs/results.md](docs/results.md).")
     return ["".join(out)]
 
@@ -1132,7 +1133,39 @@ def fixed_hhat_section() -> list[str]:
                         f"{pm_(w['angle_far_deg'], w['angle_far_se_deg'])} | "
                         f"{pm_(w['angle_orifice_deg'], w['angle_orifice_se_deg'])} | {pm_(w['angle_deg'], w['angle_se_deg'])} | "
                         f"{pm_(w['q_flux_max_over_Q'], w['q_flux_max_over_Q_se'], '.3f')} |")
-    return head + rows + ["", f"![surface angles at fixed H^ and draining](figures/{FIXED_FIGURE.name})", ""]
+    return head + rows + ["", *fixed_hhat_verdict(), "",
+                          f"![surface angles at fixed H^ and draining](figures/{FIXED_FIGURE.name})", ""]
+
+
+def fixed_hhat_verdict() -> list[str]:
+    """How often each half's angle of a fixed-H^ run lies within 2 combined s.e. of a
+    draining window's at the same H^ (model.stats.consistent), and the starts compared."""
+    from model import stats
+    fixed, draining, fh = _fixed_and_draining()
+    if not fixed:
+        return []
+    n = agree = 0
+    states = {}
+    for name, F in fixed.items():
+        st = fh.steady_state(F)
+        states[name] = st
+        for w in fh.matching_windows({**F["attrs"], "Hhat": st["Hhat"]}, draining):
+            for k in ("angle_far", "angle_orifice"):
+                n += 1
+                agree += stats.consistent(st[k + "_deg"], w[k + "_deg"], float(np.hypot(st[k + "_se_deg"], w[k + "_se_deg"])))
+    out = [f"Each half's surface angle of a fixed-H^ run lies within 2 combined standard errors of the draining "
+           f"window's at that H^ in {agree} of {n} comparisons."]
+    names = sorted(states)
+    pairs = [(a, b) for i, a in enumerate(names) for b in names[i + 1:]
+             if fh.same_material(fh._params(fixed[a]["attrs"]), fh._params(fixed[b]["attrs"]))
+             and abs(states[a]["Hhat"] - states[b]["Hhat"]) <= fh.HHAT_MATCH * states[a]["Hhat"]]
+    for a, b in pairs:
+        same = [stats.consistent(states[a][k + "_deg"], states[b][k + "_deg"],
+                                 float(np.hypot(states[a][k + "_se_deg"], states[b][k + "_se_deg"])))
+                for k in ("angle_far", "angle_orifice")]
+        out.append(f"`{a}` and `{b}` (the same silo and H^, other starts or insertion): far half "
+                   f"{'within' if same[0] else 'beyond'} 2 s.e., orifice half {'within' if same[1] else 'beyond'} 2 s.e.")
+    return [" ".join(out)]
 
 
 def fig_fixed_hhat(path=FIXED_FIGURE):
