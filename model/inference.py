@@ -230,3 +230,27 @@ def local_k(Z, j, jb, L, n_blocks, rows: int = LOCAL_ROWS) -> dict:
     return {"Z": zc, "K": K, "K_se": se.tolist(), "rows_per_window": rows,
             "corr_adjacent": [float(corr[i, i + 1]) for i in range(len(K) - 1)],
             "segments": len(segments)}
+
+
+def diffusion_bound_test(Z, Xmax_over_L, cell_over_L) -> dict:
+    """The flow's shape against any K(Z) diffusion: for the side-orifice silo every such
+    solution (any K(Z), with or without a virtual origin) puts the maximum of the current
+    at -1/2 < X_max/L < 0 (the far wall's image keeps it on the orifice's half). A row
+    whose X_max/L lies below -1/2 by more than half a cell (the location's resolution) is
+    beyond the bound. Returns the count, the lowest height above which the rows beyond
+    are the majority, and the extreme X_max/L."""
+    Z, x = np.asarray(Z, float), np.asarray(Xmax_over_L, float)
+    ok = np.isfinite(Z) & np.isfinite(x)
+    Z, x = Z[ok], x[ok]
+    o = np.argsort(Z)
+    Z, x = Z[o], x[o]
+    beyond = x < -0.5 - 0.5 * cell_over_L
+    out = {"rows": int(len(Z)), "rows_beyond": int(beyond.sum()), "tolerance_over_L": 0.5 * cell_over_L,
+           "Xmax_min_over_L": float(x.min()) if len(x) else None, "beyond_from_Z": None,
+           "shape_fails": bool(beyond.sum() >= 3)}
+    # the lowest row from which, upwards, more than half of the rows are beyond the bound
+    for i in range(len(Z)):
+        if beyond[i:].mean() > 0.5 and beyond[i]:
+            out["beyond_from_Z"] = float(Z[i])
+            break
+    return out

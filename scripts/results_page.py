@@ -985,8 +985,25 @@ def deep_inference_summary(fs) -> list[str]:
             f"and with a virtual origin in {len(v_fit)} of {n} (p >= 0.01 on the covariance's leading modes). "
             f"K curves with height (dK/dZ beyond 2 s.e.) in {len(curved)} runs ({name(curved)}), and the "
             f"upper half of the rows, predicted by the virtual-origin line of the lower half, misses beyond "
-            f"its errors in {len(oos_fail)} ({name(oos_fail)}). Each run's numbers: the GLS columns of "
-            f"\"The deep flow under both estimators\" in [docs/results.md](docs/results.md)."]
+            f"its errors in {len(oos_fail)} ({name(oos_fail)}). " + shape_summary(fs) + " Each run's numbers: the "
+            f"GLS columns of \"The deep flow under both estimators\" in [docs/results.md](docs/results.md)."]
+
+
+def shape_summary(fs) -> str:
+    """Where the flow's shape leaves every K(Z) diffusion (fit.json ``diffusion_bound``)."""
+    rs = [(f["case"], f["diffusion_bound"]) for f in fs if f.get("diffusion_bound")]
+    bad = [(c, r) for c, r in rs if r["shape_fails"]]
+    if not rs:
+        return ""
+    if not bad:
+        return (f"In every run the current peaks where a diffusion with some K(Z) can put it "
+                f"(-1/2 < X_max/L < 0).")
+    parts = [f"{c} ({r['rows_beyond']} of {r['rows']} rows, from Z = {r['beyond_from_Z'] * 1e3:.0f} mm, "
+             f"down to X_max/L = {r['Xmax_min_over_L']:.2f})" if r["beyond_from_Z"] is not None else
+             f"{c} ({r['rows_beyond']} of {r['rows']} rows)" for c, r in bad]
+    return (f"The flow's shape leaves every diffusion with any K(Z), which keeps the current's peak at "
+            f"-1/2 < X_max/L < 0, in {len(bad)} of {len(rs)} runs: " + "; ".join(parts)
+            + ": there the upper flow is not a K(Z) diffusion, and no K fitted to it is the kinematic model's.")
 
 
 # ------------------------------------------------------------------ the layer's gate

@@ -124,3 +124,17 @@ def test_the_retired_offset_check_was_an_identity():
         left = h["K_origin"] - h["K_virtual_origin"] * h["origin_over_virtual_expected"]
         assert abs(left) < 1e-9 * h["K_origin"]
         assert "offset_explains_difference" not in h
+
+
+def test_diffusion_bound_both_ways():
+    """The kinematic model's own X_max (any Z^) stays within -1/2 < X_max/L < 0, so no row
+    is beyond the bound; rows planted at X_max/L = -0.7 above 40 mm are counted, from 40 mm."""
+    from model.inference import diffusion_bound_test
+    x = kinematic.max_current(_virtual_origin_x(0.003, 0.015))[1]
+    assert ((x > -0.5) & (x < 0)).all()
+    r = diffusion_bound_test(Z, x, 1 / 30)
+    assert r["rows_beyond"] == 0 and not r["shape_fails"] and r["beyond_from_Z"] is None
+    planted = np.where(Z > 0.040, -0.7, x)
+    r = diffusion_bound_test(Z, planted, 1 / 30)
+    assert r["shape_fails"] and r["rows_beyond"] == int((Z > 0.040).sum())
+    assert r["beyond_from_Z"] == pytest.approx(Z[Z > 0.040][0])
