@@ -139,7 +139,7 @@ $(RUNS)/%/in.silo: dem_cases/cases/%.toml $(RENDER_SRC) | $(VENV)/.installed
 	$(VENV)/bin/silo-render '$<' '$(RUNS)/$*'
 
 $(RUNS)/%/dumps.done: $(RUNS)/%/in.silo dem_cases/run.py | liggghts
-	$(VENV)/bin/silo-run '$(RUNS)/$*' --np '$(NP)'
+	$(VENV)/bin/silo-run '$(RUNS)/$*' --np '$(NP)' $(if $(filter 1,$(CONFIRM)),--yes)
 
 $(RUNS)/%/fields.h5: $(RUNS)/%/dumps.done $(CG_SRC)
 	$(VENV)/bin/silo-coarse-grain --case '$(RUNS)/$*/case.json' --dumps '$(RUNS)/$*/dumps/dump.*.bin' \

@@ -41,6 +41,10 @@ THERMO_COLS = ["step", "time", "atoms", "ke", "rke", "meter_mass", "meter_count"
                "catch_mass", "catch_count", "zmax", "cpu"]
 # a recirculating drain (drain.recirculate) adds the re-insertion's totals
 RECIRC_COLS = ["inserted_count", "inserted_mass"]
+# a run the estimate prices above this many hours on its ranks, or whose dumps (times the
+# margin) exceed the free disk, needs a yes (silo-run --yes, make CONFIRM=1)
+MAX_WALL_HOURS = 24.0
+DISK_MARGIN = 1.2
 # the columns whose totals LIGGGHTS does not carry over a restart (continued by the runner)
 TOTAL_COLS = (5, 6, 7, 8, 11, 12)
 
@@ -220,10 +224,13 @@ def outflow_checks(params, derived, fill, outflow):
 
 
 class Runner:
-    def __init__(self, run_dir, np_: int = 1, quiet: bool = False):
+    def __init__(self, run_dir, np_: int = 1, quiet: bool = False, confirmed: bool = True):
         self.dir = Path(run_dir).resolve()
         self.np = np_
         self.quiet = quiet
+        # the command line asks before an expensive run (check_cost); the library, whose
+        # callers chose the case, does not
+        self.confirmed = confirmed
         info = json.loads((self.dir / "case.json").read_text())
         self.params, self.derived = info["params"], info["derived"]
         if np_ < 1 or np_ > 256:
@@ -516,6 +523,28 @@ class Runner:
                  "longer needed)")
         return dest
 
+    def check_cost(self):
+        """Refuse, before the DEM starts, a run the estimate prices above MAX_WALL_HOURS on
+        the ranks asked for, or whose dumps (with DISK_MARGIN) exceed the free disk, unless
+        the runner was told yes (--yes, CONFIRM=1). The line names the estimate and how to
+        go ahead."""
+        from .case import cost_estimate
+        c = cost_estimate(self.derived, self.np)
+        hours = c["wall_time_s"] / 3600
+        need = c["dump_bytes"] * DISK_MARGIN
+        free = shutil.disk_usage(self.dir).free
+        problems = []
+        if hours > MAX_WALL_HOURS:
+            problems.append(f"the estimate is {hours:,.1f} h on {self.np} rank(s), above {MAX_WALL_HOURS:g} h")
+        if need > free:
+            problems.append(f"its dumps need {need / 1e9:,.2f} GB (with a {DISK_MARGIN - 1:.0%} margin) and "
+                            f"{self.dir} has {free / 1e9:,.2f} GB free")
+        if problems and not self.confirmed:
+            raise RunError(f"{self.dir.name}: not started: " + "; ".join(problems)
+                           + ". Run it anyway with CONFIRM=1 (make) or --yes (silo-run), or ask for more ranks (NP)")
+        for p_ in problems:
+            self.say(f"[estimate] warning: {p_}; going ahead (confirmed)")
+
     def run(self):
         try:
             with RunLock(self.dir) as self._lock:
@@ -567,6 +596,7 @@ class Runner:
         warning = deep_rows_warning(self.derived)
         if warning:
             self.say(f"[estimate] {warning}")
+        self.check_cost()
         fill = self.fill()
         self.drain(fill)
 
@@ -575,6 +605,8 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description="Fill and drain a rendered silo case (resumable).")
     ap.add_argument("run_dir")
     ap.add_argument("--np", type=int, default=int(os.environ.get("NP", "1")), help="MPI ranks")
+    ap.add_argument("--yes", action="store_true",
+                    help=f"start even when the estimate exceeds {MAX_WALL_HOURS:g} h or the free disk")
     a = ap.parse_args(argv)
 
     def _terminate(signum, frame):
@@ -582,7 +614,7 @@ def main(argv=None):
 
     signal.signal(signal.SIGTERM, _terminate)   # scancel, kill: stop LIGGGHTS, then exit
     try:
-        Runner(a.run_dir, a.np).run()
+        Runner(a.run_dir, a.np, confirmed=a.yes or os.environ.get("CONFIRM") == "1").run()
     except KeyboardInterrupt:
         print(f"\ninterrupted: LIGGGHTS stopped; `make run` (or the same command) resumes from "
               f"the newest restart in {a.run_dir}/restart", file=sys.stderr)
