@@ -632,6 +632,8 @@ def layer_verdict(case, F, K, Q, B, D, L, c0) -> dict:
         av.chi_source = "fitted with mu_w to h(x) and the surface angle of the gated windows (no calibration)"
         av.mu_w_source = "fitted with chi to h(x) and the surface angle of the gated windows (no calibration)"
     m = layer_model(L, K, Q, B, D, av.mu_w, av.mu0, av.chi)
+    # the wall friction each gated window mobilises along the slope (layer_momentum)
+    mobilised = {every_i[r["window"]]: r["wall_mu_mobilised"] for r in (lm_all.windows if lm_all else [])}
     H0 = float(np.asarray(F["timeseries"]["H"])[0])
     # the model's surface angle at every window's H (a description of the drawdown; the
     # comparison itself uses the gated windows)
@@ -681,6 +683,20 @@ def layer_verdict(case, F, K, Q, B, D, L, c0) -> dict:
             row.update(forced_prediction(m, w, float(w["attrs"]["alpha"])))
         except (ValueError, np.linalg.LinAlgError) as exc:
             row["forced_prediction"] = f"not solved: {exc}"
+        # the closure inputs made explicit: the prediction with the wall friction of the
+        # confined chute (the model's), the layer's own mobilised value in this window,
+        # and the paper's tan 13.1 deg
+        variants = {"model": av.mu_w, "paper_tan_13.1deg": math.tan(math.radians(13.1))}
+        mob = mobilised.get(i)
+        if mob is not None and np.isfinite(mob) and mob > 0:
+            variants["mobilised_in_window"] = float(mob)
+        row["mu_w_variants"] = {}
+        for name, mw in variants.items():
+            mv = layer_model(L, K, Q, B, D, mw, av.mu0, av.chi)
+            qv, kv, dv = model_profiles(mv, w)
+            hv = np.interp(w["x"], dv["x"], dv["h"], left=0.0, right=0.0)
+            row["mu_w_variants"][name] = {"mu_w": float(mw), "angle_model_deg": math.degrees(model_surface_angle(mv, dv)),
+                                          "k_max_model": float(np.nanmax(kv)), "depth_mean_model": float(np.mean(hv))}
         per.append(row)
         resid["angle_far_deg"].append((halves["far"][0] - mh["far"], halves["far"][1]))
         resid["angle_orifice_deg"].append((halves["orifice"][0] - mh["orifice"], halves["orifice"][1]))

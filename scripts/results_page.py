@@ -1039,8 +1039,9 @@ def layer_gate_table(fs) -> list[str]:
 def layer_windows_table(fs) -> list[str]:
     rows = ["| run | window | H^ | unsteadiness (ratio ± s.e.) | angle far half DEM / model (deg) | "
             "angle orifice half DEM / model (deg) | depth DEM / model / model on the DEM's q (mm) | "
-            "k_max DEM / model / model on the DEM's q (10^-6 m^3/s^2) | far half below repose | q share of the far half |",
-            "| --- | " + "--- | " * 9]
+            "k_max DEM / model / model on the DEM's q (10^-6 m^3/s^2) | far half below repose | q share of the far half | "
+            "model angle (deg) with mu_w: chute / mobilised / tan 13.1 deg | h / L, h / B |",
+            "| --- | " + "--- | " * 11]
     f6 = lambda v, s=1.0, fmt=".1f": "-" if v is None else f"{v * s:{fmt}}"
     for f in _layer_runs(fs):
         for r in (f["avalanche"].get("per_window") or []):
@@ -1051,7 +1052,12 @@ def layer_windows_table(fs) -> list[str]:
                         f"{f6(r['depth_mean_dem'], 1e3)} / {f6(r['depth_mean_model'], 1e3)} / {f6(r.get('depth_mean_model_dem_q'), 1e3)} | "
                         f"{f6(r['k_max_dem'], 1e6, '.2f')} / {f6(r['k_max_model'], 1e6, '.2f')} / "
                         f"{f6(r.get('k_max_model_dem_q'), 1e6, '.2f')} | {yes(r.get('far_half_below_repose'))} | "
-                        f"{f6(r.get('q_far_share'), 1, '.2f')} |")
+                        f"{f6(r.get('q_far_share'), 1, '.2f')} | "
+                        + " / ".join(f6((r.get("mu_w_variants") or {}).get(k, {}).get("angle_model_deg"))
+                                     + (f" (mu_w {(r.get('mu_w_variants') or {})[k]['mu_w']:.3f})"
+                                        if k in (r.get("mu_w_variants") or {}) else "")
+                                     for k in ("model", "mobilised_in_window", "paper_tan_13.1deg"))
+                        + f" | {f6(r.get('h_over_L'), 1, '.2f')}, {f6(r.get('h_over_B'), 1, '.2f')} |")
     return rows
 
 
