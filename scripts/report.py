@@ -261,14 +261,15 @@ def fig_layer_rheology(fit, out):
 
 
 def fig_local_K(fit, out):
-    """Is one K enough? Local K(Z) on sliding windows of rows, the two halves and the
-    global fits; and the residuals of the global fit against Z."""
+    """Is one K enough? The origin-free local K (dF^-1/dZ on non-overlapping windows of
+    rows, errors keeping the rows' correlations: fit.json deep_inference), the two halves and
+    the global fits; and the residuals of the global fit against Z."""
     fig, (a, b) = plt.subplots(1, 2, figsize=(8.4, 3.6))
-    lk = fit["local_K"]
-    if lk:
-        Zl, Kl, sl = (np.array(lk[k]) for k in ("Z", "K", "K_se"))
+    lk = (fit.get("deep_inference") or {}).get("local_K")
+    if lk and lk.get("K"):
+        Zl, Kl, sl = (np.array(lk[k], float) for k in ("Z", "K", "K_se"))
         a.errorbar(Zl * 1e3, Kl * 1e3, yerr=sl * 1e3, fmt="ko", ms=3, capsize=2,
-                   label=f"local, {lk['window_rows']} rows")
+                   label=f"local, origin-free, {lk['rows_per_window']} rows each")
     zr = np.array(fit["Z_data"]) * 1e3
     for key, col, lab in (("K", "b", "all rows, through the origin"),
                           ("K_virtual_origin", "g", f"virtual origin Z0 = {fit['Z0'] * 1e3:.1f} mm")):
@@ -518,8 +519,9 @@ CAPTIONS = {
                    "through the origin and with a virtual origin, the solid-flux Q over the meter, "
                    "and J_max/Q_row at three heights of the rows used. A result of the flow, not of "
                    "the instrument, stays flat (scripts/plateau.py).",
-    "local_K.png": "Left: K fitted through the origin on sliding windows of rows (dots), on the "
-                   "lower and upper half of the rows (squares), and over all rows through the "
+    "local_K.png": "Left: the origin-free local K, dF^-1(J_max/Q)/dZ on non-overlapping windows of rows "
+                   "that span no gap, errors from the bootstrap keeping the rows' correlations (dots); K "
+                   "through the origin on the lower and upper half of the rows (squares), and over all rows through the "
                    "origin and with a virtual origin (bands: one standard error). Right: "
                    "residuals of the fit through the origin against height; (4.5) with one K "
                    "leaves none.",
