@@ -133,9 +133,10 @@ def deep_verdict(deep, Q, L, b, D, z_min=None, n_blocks=None) -> DeepVerdict:
         Z_data=deep["Z"][rows].tolist(), Jmax_data=j[rows].tolist(),
         Jmax_se_data=deep["jmax_over_Q_se"][rows].tolist(), Xmax_data=(deep["Xmax"][rows] / L).tolist(),
         residual_data=o["residual"].tolist(), residual_se_data=o["residual_se"].tolist())
-    Xd = np.asarray(deep["X"], float)
-    out.diffusion_bound = inference.diffusion_bound_test(deep["Z"][rows], deep["Xmax"][rows] / L,
-                                                         float(Xd[1] - Xd[0]) / L)
+    Xd = np.asarray(deep.get("X", deep.get("Xhalf", [])), float)
+    if Xd.size >= 2 and "Xmax" in deep:
+        out.diffusion_bound = inference.diffusion_bound_test(deep["Z"][rows], deep["Xmax"][rows] / L,
+                                                             float(Xd[1] - Xd[0]) / L)
     boot = deep.get("jmax_over_Q_boot")
     if boot is not None and n_blocks:
         # the same rows fitted with their bootstrap covariance (model.inference)

@@ -124,6 +124,22 @@ def test_planned_deep_rows_match_the_measured_ones(case):
         # the row floor J_max/Q = 0.02 (K grows with height), not at the surface rule
         assert measured < rule
         return
+    if measured < rule - 0.15 * fit["L"]:
+        # the rows end below the rule only where the current stops being measured: every
+        # row between the last one used and the rule's height is below 3 s.e. or the floor
+        # J_max/Q = 0.02 (the tall and deep columns, where K grows with height)
+        import numpy as np
+        from analysis.deep_flow import row_current
+        from analysis.fields_io import load_fields
+        from model.calibrate import usable_current
+        from model.inference import measured as is_measured
+        F = load_fields(case / "fields.h5")
+        d = F["deep"]
+        above = (d["Z"] > measured) & (d["Z"] <= rule)
+        j = row_current(d, float(F["attrs"]["Q"]))[above]
+        ok = usable_current(j) & is_measured(j, d["jmax_over_Q_se"][above])
+        assert not ok.any(), d["Z"][above][ok]
+        return
     assert abs(rule - measured) < 0.15 * fit["L"]
 
 
