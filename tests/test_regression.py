@@ -64,8 +64,10 @@ def test_refit_of_committed_fields_reproduces_fit_json(tmp_path, case):
     diff = differences(new, old)
     assert not diff, "\n".join(diff[:20])
     report.report(d)
-    for f in ("index.html", "summary.json", "jmax.png", "local_K.png", "layer_momentum.png"):
+    for f in ("index.html", "summary.json", "jmax.png", "local_K.png"):
         assert (d / "report" / f).is_file(), f
+    # the layer's momentum balance is drawn where gated windows measured it
+    assert (d / "report" / "layer_momentum.png").is_file() == bool(new.get("layer_momentum"))
     # a run whose descent windows were gated draws the layer's verdict windows
     if (new.get("avalanche") or {}).get("gates"):
         assert (d / "report" / "layer_verdict.png").is_file()
