@@ -113,31 +113,46 @@ def window_gate(w, X, Zrel, deep_Z_top, c0, phi_share) -> Gate:
     return Gate(not reasons, "; ".join(reasons) or "layer", n, on_floor, v0, peak_ok, flux)
 
 
+def _line_angle(X, Zs, se, mask):
+    """The angle (deg) of a line through the surface columns ``mask``, weighted by their
+    errors ``se`` when every one is finite and positive (else by the residuals' scatter),
+    with its standard error; NaN with fewer than 3 columns."""
+    if mask.sum() < 3:
+        return float("nan"), float("nan")
+    s = se[mask]
+    weighted = bool(np.all(np.isfinite(s) & (s > 0)))
+    w = 1 / s ** 2 if weighted else np.ones(mask.sum())
+    A = np.column_stack([X[mask], np.ones(mask.sum())])
+    cov = np.linalg.inv(A.T @ (w[:, None] * A))
+    p = cov @ A.T @ (w * Zs[mask])
+    if not weighted:
+        r = Zs[mask] - A @ p
+        cov = cov * float(np.sum(r ** 2) / max(mask.sum() - 2, 1))
+    return math.degrees(math.atan(-p[0])), math.degrees(math.sqrt(cov[0, 0]) / (1 + p[0] ** 2))
+
+
+def _surface(X, Zs, Zs_se, exclude):
+    X, Zs = np.asarray(X, float), np.asarray(Zs, float)
+    se = np.asarray(Zs_se, float) if Zs_se is not None else np.full_like(Zs, np.nan)
+    ok = np.isfinite(Zs) & (X > X[0] + exclude) & (X < X[-1] - exclude)
+    return X, Zs, se, ok
+
+
 def half_angles(X, Zs, Zs_se, exclude):
     """The surface angle (deg) of the far half (X < -L/2) and the orifice half, each by a
     weighted line through the surface columns (Zs_se, the block errors; columns within
     ``exclude`` of a wall left out), with its standard error."""
-    X, Zs = np.asarray(X, float), np.asarray(Zs, float)
-    se = np.asarray(Zs_se, float) if Zs_se is not None else np.full_like(Zs, np.nan)
+    X, Zs, se, ok = _surface(X, Zs, Zs_se, exclude)
     cell = X[1] - X[0]
     mid = X[0] - 0.5 * cell + 0.5 * (X[-1] - X[0] + cell)   # X = -L/2
-    out = {}
-    for name, m in (("far", X < mid), ("orifice", X >= mid)):
-        ok = m & np.isfinite(Zs) & (X > X[0] + exclude) & (X < X[-1] - exclude)
-        if ok.sum() < 3:
-            out[name] = (float("nan"), float("nan"))
-            continue
-        s = se[ok]
-        w = 1 / s ** 2 if np.all(np.isfinite(s) & (s > 0)) else np.ones(ok.sum())
-        A = np.column_stack([X[ok], np.ones(ok.sum())])
-        cov = np.linalg.inv(A.T @ (w[:, None] * A))
-        p = cov @ A.T @ (w * Zs[ok])
-        if not np.all(np.isfinite(s) & (s > 0)):
-            r = Zs[ok] - A @ p
-            cov = cov * float(np.sum(r ** 2) / max(ok.sum() - 2, 1))
-        slope, slope_se = p[0], math.sqrt(cov[0, 0])
-        out[name] = (math.degrees(math.atan(-slope)), math.degrees(slope_se / (1 + slope ** 2)))
-    return out
+    return {"far": _line_angle(X, Zs, se, ok & (X < mid)), "orifice": _line_angle(X, Zs, se, ok & (X >= mid))}
+
+
+def surface_angle_se(X, Zs, Zs_se, exclude):
+    """The whole surface's angle (deg) by a weighted line through the columns, with its
+    standard error (as half_angles, over the full width)."""
+    X, Zs, se, ok = _surface(X, Zs, Zs_se, exclude)
+    return _line_angle(X, Zs, se, ok)
 
 
 def unsteadiness(wins, X, Zrel, D) -> list[dict]:
@@ -216,26 +231,6 @@ def residual_trends(drawdown, residuals: dict) -> dict:
         out[name] = {"slope": float(p[0]), "slope_se": se, "significant": stats.significant(p[0], se),
                      "chi2_dof": chi2_dof, "windows": int(ok.sum())}
     return out
-
-
-def surface_angle_se(X, Zs, Zs_se, exclude):
-    """The whole surface's angle (deg) by a weighted line through the columns, with its
-    standard error (as half_angles, over the full width)."""
-    X, Zs = np.asarray(X, float), np.asarray(Zs, float)
-    se = np.asarray(Zs_se, float) if Zs_se is not None else np.full_like(Zs, np.nan)
-    ok = np.isfinite(Zs) & (X > X[0] + exclude) & (X < X[-1] - exclude)
-    if ok.sum() < 3:
-        return float("nan"), float("nan")
-    s = se[ok]
-    weighted = bool(np.all(np.isfinite(s) & (s > 0)))
-    w = 1 / s ** 2 if weighted else np.ones(ok.sum())
-    A = np.column_stack([X[ok], np.ones(ok.sum())])
-    cov = np.linalg.inv(A.T @ (w[:, None] * A))
-    p = cov @ A.T @ (w * Zs[ok])
-    if not weighted:
-        r = Zs[ok] - A @ p
-        cov = cov * float(np.sum(r ** 2) / max(ok.sum() - 2, 1))
-    return math.degrees(math.atan(-p[0])), math.degrees(math.sqrt(cov[0, 0]) / (1 + p[0] ** 2))
 
 
 def smooth_discharge(xhat, q, q_se=None):
