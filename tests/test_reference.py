@@ -120,9 +120,13 @@ def test_planned_deep_rows_match_the_measured_ones(case):
     rule = deep_rows_top(*fit["H_steady"], fit["L"])
     assert measured < derived["deep_rows_top_estimate"] + 0.15 * fit["L"]
     if derived.get("H_end_estimate") == derived.get("H_start"):
-        # a recirculating drain holds H: its rows end lower, where the current falls below
-        # the row floor J_max/Q = 0.02 (K grows with height), not at the surface rule
-        assert measured < rule
+        # a recirculating drain holds H: its rows end at the deep grid's top, H less the
+        # coarse-graining's deep margin (0.5 L + 3 D), or lower, where the current falls
+        # below the row floor J_max/Q = 0.02 (the tall column, K growing with height)
+        import h5py
+        with h5py.File(case / "fields.h5") as f:
+            top = float(f.attrs["H_steady"][0]) - float(f.attrs["deep_margin"]) + float(f.attrs["cell"])
+        assert measured < min(top, rule + 0.15 * fit["L"])
         return
     if measured < rule - 0.15 * fit["L"]:
         # the rows end below the rule only where the current stops being measured: every
