@@ -738,8 +738,9 @@ def layer_verdict(case, F, K, Q, B, D, L, c0) -> dict:
                              if vidx else None)
     av.Qhat, av.h_a, av.S_a = m.Qhat, m.h_a, m.S_a
     av.I_max = scales.max_inertia_number(Q, B, D, av.mu_w, av.mu0, av.chi, c0)
-    qm = [model_profiles(m, w)[0] for w in use]
-    km = [model_profiles(m, w)[1] for w in use]
+    prof = [model_profiles(m, w) for w in use]   # one solve per window
+    qm = [p_[0] for p_ in prof]
+    km = [p_[1] for p_ in prof]
     av.nrms_q = nrms(np.concatenate(qm), np.concatenate([w["q"] for w in use]))
     av.nrms_k = nrms(np.concatenate(km), np.concatenate([w["k"] for w in use]))
     av.nrms_q_flux = (nrms(np.concatenate(qm), np.concatenate([w["q_flux"] for w in use]))

@@ -13,6 +13,7 @@ average and the meter).
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import sys
 from pathlib import Path
@@ -1117,6 +1118,7 @@ def layer_gate_section(fs) -> list[str]:
 FIXED_FIGURE = FIGURES / "fixed_hhat.png"
 
 
+@functools.lru_cache(maxsize=1)
 def _fixed_and_draining():
     from analysis import fixed_hhat
     from analysis.fields_io import load_fields
